@@ -1,0 +1,92 @@
+"""External forces (buoyancy, impulse wind) and semi-implicit Euler integration, per point."""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.func
+def wind_is_on(step: wp.int64, dt: wp.float64, phase: float, wind_on: float, wind_off: float) -> bool:
+    """Whether the wind impulse acts during step ``step`` (from t = step dt to t + dt).
+
+    The schedule starts on at t + phase = 0, stays on for ``wind_on`` seconds, then off for
+    ``wind_off`` seconds, and repeats. A step is judged at its midpoint, so when the on/off times
+    are whole multiples of dt the impulse covers exactly wind_on / dt steps per period, with no
+    rounding at the boundaries.
+    """
+    period = wp.float64(wind_on) + wp.float64(wind_off)
+    t = (wp.float64(step) + wp.float64(0.5)) * dt + wp.float64(phase)
+    into = t - period * wp.floor(t / period)
+    return into < wp.float64(wind_on)
+
+
+@wp.kernel
+def integrate_points(
+    f: wp.array2d(dtype=wp.vec3),
+    point_free: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    buoyancy: wp.array(dtype=float),
+    wind: wp.array(dtype=wp.vec3),
+    wind_on: wp.array(dtype=float),
+    wind_off: wp.array(dtype=float),
+    phase: wp.array(dtype=float),
+    clock: wp.array(dtype=wp.int64),
+    dt: wp.float64,
+    x: wp.array2d(dtype=wp.vec3),
+    v: wp.array2d(dtype=wp.vec3),
+    first_nonfinite: wp.array(dtype=wp.int64),
+):
+    """Add buoyancy and wind to the spring forces and advance one step of semi-implicit Euler.
+
+    One thread per (flame, point): v <- v + dt f / m, then x <- x + dt v. Pinned points
+    (``point_free == 0``) keep their position and zero velocity. A point whose new position is
+    not finite records the step in ``first_nonfinite[flame]`` (atomic minimum).
+    """
+    flame, p = wp.tid()
+    if point_free[p] == 0.0:
+        v[flame, p] = wp.vec3(0.0)
+        return
+    step = clock[0]
+    force = f[flame, p] + wp.vec3(0.0, buoyancy[flame], 0.0)
+    if wind_is_on(step, dt, phase[flame], wind_on[flame], wind_off[flame]):
+        force = force + wind[flame]
+    h = float(dt)
+    vel = v[flame, p] + force * (h * inv_mass[flame])
+    pos = x[flame, p] + vel * h
+    if not wp.isfinite(pos):
+        wp.atomic_min(first_nonfinite, flame, step)
+    v[flame, p] = vel
+    x[flame, p] = pos
+
+
+@wp.kernel
+def advance_clock(clock: wp.array(dtype=wp.int64)):
+    """Count one completed step. The clock lives on the device so a captured graph can replay."""
+    clock[0] = clock[0] + wp.int64(1)
+
+
+def launch_integrate_points(model, state, dt: float) -> None:
+    """Integrate every point of every flame over one step of ``dt`` seconds."""
+    wp.launch(
+        integrate_points,
+        dim=(model.n_flames, model.n_points),
+        inputs=[
+            state.f,
+            model.point_free,
+            model.inv_mass,
+            model.buoyancy,
+            model.wind,
+            model.wind_on,
+            model.wind_off,
+            model.phase,
+            state.clock,
+            wp.float64(dt),
+        ],
+        outputs=[state.x, state.v, state.first_nonfinite],
+        device=model.device,
+    )
+
+
+def launch_advance_clock(model, state) -> None:
+    """Advance the step counter in ``state.clock`` by one."""
+    wp.launch(advance_clock, dim=1, outputs=[state.clock], device=model.device)

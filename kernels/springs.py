@@ -1,0 +1,60 @@
+"""Spring forces, evaluated per spring (edge) with atomic adds into the force array."""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.kernel
+def eval_spring_forces(
+    x: wp.array2d(dtype=wp.vec3),
+    v: wp.array2d(dtype=wp.vec3),
+    springs: wp.array(dtype=wp.vec2i),
+    spring_kind: wp.array(dtype=wp.int32),
+    stiffness: wp.array(dtype=wp.vec3),
+    rest_length: wp.array(dtype=wp.vec3),
+    damping: wp.array(dtype=float),
+    f: wp.array2d(dtype=wp.vec3),
+):
+    """Add each spring's force to its two endpoints.
+
+    One thread per (flame, spring). For spring (a, b) with d = x_b - x_a, n = d / |d|, the force
+    on a is (k (|d| - L0) + c ((v_b - v_a) . n)) n and the force on b is its negative. k and L0 are
+    the flame's values for the spring's family (structural, shear, flexion); c is the flame's
+    damping. A spring of zero length has no direction and adds nothing.
+    """
+    flame, s = wp.tid()
+    ends = springs[s]
+    a = ends[0]
+    b = ends[1]
+    d = x[flame, b] - x[flame, a]
+    length = wp.length(d)
+    if length == 0.0:
+        return
+    n = d / length
+    kind = spring_kind[s]
+    magnitude = stiffness[flame][kind] * (length - rest_length[flame][kind]) + damping[flame] * wp.dot(
+        v[flame, b] - v[flame, a], n
+    )
+    force = magnitude * n
+    wp.atomic_add(f, flame, a, force)
+    wp.atomic_sub(f, flame, b, force)
+
+
+def launch_eval_spring_forces(model, state) -> None:
+    """Accumulate all spring forces of all flames into ``state.f`` (which the caller zeroes)."""
+    wp.launch(
+        eval_spring_forces,
+        dim=(model.n_flames, model.n_springs),
+        inputs=[
+            state.x,
+            state.v,
+            model.springs,
+            model.spring_kind,
+            model.stiffness,
+            model.rest_length,
+            model.damping,
+        ],
+        outputs=[state.f],
+        device=model.device,
+    )

@@ -1,0 +1,38 @@
+"""silkflame_warp: real-time mass-spring "silk torch" flames in NVIDIA Warp, exported to USD.
+
+Units are metres, seconds, kilograms and newtons; Y is up.
+
+Example:
+    >>> import silkflame_warp as sf
+    >>> sim = sf.Simulator(sf.Scene.grid(9, sf.FlameParams(buoyancy=5.0)), device="cpu")
+    >>> sim.step(100)
+    >>> sim.positions().shape
+    (9, 100, 3)
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .params import Cloth, FlameParams, ParamError
+from .reference import NumpySimulator
+from .scene import Scene, builtin_scenes
+from .simulator import SimulationError, Simulator, resolve_device
+from .topology import Topology
+
+try:
+    __version__ = version("silkflame-warp")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0.0.0"
+
+__all__ = [
+    "Cloth",
+    "FlameParams",
+    "NumpySimulator",
+    "ParamError",
+    "Scene",
+    "SimulationError",
+    "Simulator",
+    "Topology",
+    "__version__",
+    "builtin_scenes",
+    "resolve_device",
+]

@@ -1,0 +1,134 @@
+"""Static device data of a batch of flames (:class:`Model`) and its time-varying state (:class:`State`).
+
+Batch layout: every flame shares one cloth topology, so per-point arrays are 2-D,
+``(n_flames, n_points)``, and per-flame parameters are 1-D, ``(n_flames,)``. Positions are kept in
+each flame's local frame; ``offsets`` place flames in the world only on output, so a flame's
+float32 precision does not depend on where the layout puts it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .params import FlameParams
+from .scene import Scene
+from .topology import Topology
+
+__all__ = ["Model", "State"]
+
+
+@dataclass(eq=False)
+class State:
+    """Time-varying simulation data on the device.
+
+    Attributes:
+        x: ``(n_flames, n_points)`` vec3 positions in each flame's local frame, metres.
+        v: ``(n_flames, n_points)`` vec3 velocities, m/s.
+        f: ``(n_flames, n_points)`` vec3 force accumulator, newtons.
+        clock: ``(1,)`` int64 number of steps taken since the last reset.
+        first_nonfinite: ``(n_flames,)`` int64 first step at which a flame's position was not finite;
+            ``NO_STEP`` while all is well.
+    """
+
+    NO_STEP = np.iinfo(np.int64).max
+
+    x: wp.array
+    v: wp.array
+    f: wp.array
+    clock: wp.array
+    first_nonfinite: wp.array
+
+
+class Model:
+    """Everything about a batch of flames that does not change during a step.
+
+    Built once from a :class:`~silkflame_warp.Scene`. Per-flame parameter arrays may be rewritten
+    between frames (:meth:`set_params`); they are updated in place, so a captured CUDA graph that
+    reads them stays valid.
+
+    Attributes:
+        scene: The scene this model was built from.
+        topology: The shared cloth grid.
+        device: The Warp device holding the arrays.
+        n_flames, n_points, n_springs: Batch size, points per flame, springs per flame.
+        offsets: ``(n_flames, 3)`` float64 world position of each flame's local origin (host).
+        springs: ``(n_springs,)`` vec2i spring endpoints (point indices within a flame).
+        spring_kind: ``(n_springs,)`` int32 spring family.
+        point_free: ``(n_points,)`` float32, 0 for pinned points, 1 otherwise.
+        stiffness: ``(n_flames,)`` vec3 spring constants (structural, shear, flexion), N/m.
+        rest_length: ``(n_flames,)`` vec3 rest lengths (structural, shear, flexion), metres.
+        damping: ``(n_flames,)`` float32 spring damping, N s/m.
+        inv_mass: ``(n_flames,)`` float32 inverse point mass, 1/kg.
+        buoyancy: ``(n_flames,)`` float32 upward force per point, N.
+        wind: ``(n_flames,)`` vec3 wind force per point while on, N.
+        wind_on, wind_off, phase: ``(n_flames,)`` float32 wind schedule, seconds.
+    """
+
+    def __init__(self, scene: Scene, device: wp.context.Device):
+        self.scene = scene
+        self.topology = Topology.build(scene.cloth)
+        self.device = device
+        self.n_flames = scene.n_flames
+        self.n_points = self.topology.n_points
+        self.n_springs = self.topology.n_springs
+        self.offsets = scene.offsets
+        topo = self.topology
+        with wp.ScopedDevice(device):
+            self.springs = wp.array(topo.springs, dtype=wp.vec2i)
+            self.spring_kind = wp.array(topo.spring_kind, dtype=wp.int32)
+            self.point_free = wp.array((~topo.pinned).astype(np.float32), dtype=float)
+            n = self.n_flames
+            self.stiffness = wp.empty(n, dtype=wp.vec3)
+            self.rest_length = wp.empty(n, dtype=wp.vec3)
+            self.damping = wp.empty(n, dtype=float)
+            self.inv_mass = wp.empty(n, dtype=float)
+            self.buoyancy = wp.empty(n, dtype=float)
+            self.wind = wp.empty(n, dtype=wp.vec3)
+            self.wind_on = wp.empty(n, dtype=float)
+            self.wind_off = wp.empty(n, dtype=float)
+            self.phase = wp.empty(n, dtype=float)
+        self.params: dict[str, np.ndarray] = {}
+        self.set_params(scene.params)
+
+    def set_params(self, params: FlameParams) -> None:
+        """Validate ``params`` for this batch and write them into the device arrays in place.
+
+        Raises:
+            ParamError: A value is out of range, or the time step is unstable with the new values.
+        """
+        p = self.scene.resolve_params(params)
+        self.stiffness.assign(np.stack([p["stiffness"], p["shear_stiffness"], p["flexion_stiffness"]], axis=1))
+        self.rest_length.assign(self.topology.rest_lengths(p["rest_length"]))
+        self.damping.assign(p["damping"])
+        self.inv_mass.assign(1.0 / p["mass"])
+        self.buoyancy.assign(p["buoyancy"])
+        self.wind.assign(p["wind"])
+        self.wind_on.assign(p["wind_on"])
+        self.wind_off.assign(p["wind_off"])
+        self.phase.assign(p["phase"])
+        self.params = p
+
+    def state(self) -> State:
+        """Allocate a new state at rest: every flame at the cloth's rest pose, velocities zero."""
+        with wp.ScopedDevice(self.device):
+            s = State(
+                x=wp.empty((self.n_flames, self.n_points), dtype=wp.vec3),
+                v=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
+                f=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
+                clock=wp.zeros(1, dtype=wp.int64),
+                first_nonfinite=wp.empty(self.n_flames, dtype=wp.int64),
+            )
+        self.reset_state(s)
+        return s
+
+    def reset_state(self, state: State) -> None:
+        """Put ``state`` back at rest and its clock at zero, in place."""
+        rest = self.topology.rest_points.astype(np.float32)
+        state.x.assign(np.broadcast_to(rest, (self.n_flames, *rest.shape)))
+        state.v.zero_()
+        state.f.zero_()
+        state.clock.zero_()
+        state.first_nonfinite.fill_(State.NO_STEP)

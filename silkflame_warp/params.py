@@ -1,0 +1,181 @@
+"""The model's parameters, with units, defaults from the original program, and validation.
+
+Units throughout: metres, seconds, kilograms, newtons. Y is up.
+
+Two kinds of parameters:
+
+* :class:`Cloth` fixes the topology every flame of a scene shares (grid size, point spacing, which
+  spring families exist). Changing it means building a new scene.
+* :class:`FlameParams` holds the dynamics. Each field is a scalar, applied to every flame, or an
+  array with one entry per flame (for ``wind``, shape ``(n_flames, 3)``). These can change between
+  frames of a running simulation (:meth:`silkflame_warp.Simulator.set_params`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Cloth", "FlameParams", "ParamError"]
+
+
+class ParamError(ValueError):
+    """A parameter, scene value or option outside its allowed range.
+
+    The message names the field, the offending value and what is allowed.
+    """
+
+
+@dataclass(frozen=True)
+class Cloth:
+    """The grid of point masses that makes one flame; shared by all flames of a scene.
+
+    Points lie in the flame's local XY plane, ``width`` across (X) and ``height`` up (Y), centred
+    on X = 0 with the bottom row at Y = 0. The bottom row is pinned.
+
+    Attributes:
+        width: Points across, at least 2.
+        height: Points up, at least 2.
+        spacing: Distance between neighbouring points at rest, metres.
+        shear: Add diagonal (shear) springs between the corners of each grid cell (Provot 1995).
+        flexion: Add flexion springs joining points two apart along rows and columns.
+    """
+
+    width: int = 10
+    height: int = 10
+    spacing: float = 1.0
+    shear: bool = False
+    flexion: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 2:
+                raise ParamError(f"cloth.{name} = {value!r}: must be an integer >= 2")
+        if not _is_real(self.spacing) or not (0.0 < float(self.spacing) < math.inf):
+            raise ParamError(f"cloth.spacing = {self.spacing!r}: must be a finite number > 0 (metres)")
+        for name in ("shear", "flexion"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParamError(f"cloth.{name} = {getattr(self, name)!r}: must be true or false")
+
+    @property
+    def n_points(self) -> int:
+        """Point masses per flame."""
+        return self.width * self.height
+
+
+@dataclass
+class FlameParams:
+    """Dynamics of a flame. Each field: a scalar for all flames, or one value per flame.
+
+    Defaults reproduce the original program (10 ms step, k = 100, damping 0.1, mass 10, wind
+    impulse (0, 0, -10) on for 1 s and off for 5 s). The default buoyancy, 6 N per point, is ours:
+    under it the default 9 m cloth keeps rising and falling, its tip between about 7 and 13.5 m
+    high, while each wind impulse sways it up to about 6 m back before it swings upright again.
+    Damping is light (as in the original), so the motion lasts.
+
+    Attributes:
+        stiffness: Structural spring constant k, N/m, > 0.
+        shear_stiffness: Shear (diagonal) spring constant, N/m, >= 0. Used when ``Cloth.shear``.
+        flexion_stiffness: Flexion spring constant, N/m, >= 0. Used when ``Cloth.flexion``.
+        damping: Damper along each spring on the endpoints' relative velocity, N s/m, >= 0.
+        mass: Mass of each point, kg, > 0.
+        rest_length: Rest length of structural springs, metres, > 0. ``None`` uses the cloth's
+            point spacing. Shear and flexion springs always rest at their geometric length.
+        buoyancy: Upward force on every point, N, along +Y. It replaces gravity: the pinned
+            base holds the cloth down and it "falls upward". Negative values hang the cloth.
+        wind: Wind force on every point while the impulse is on, N, a 3-vector.
+        wind_on: Seconds the wind impulse stays on, >= 0.
+        wind_off: Seconds it then stays off, >= 0. ``wind_on + wind_off`` must be > 0.
+        phase: Offset of this flame's wind schedule, seconds; desynchronises flames.
+    """
+
+    stiffness: Any = 100.0
+    shear_stiffness: Any = 100.0
+    flexion_stiffness: Any = 100.0
+    damping: Any = 0.1
+    mass: Any = 10.0
+    rest_length: Any = None
+    buoyancy: Any = 6.0
+    wind: Any = (0.0, 0.0, -10.0)
+    wind_on: Any = 1.0
+    wind_off: Any = 5.0
+    phase: Any = 0.0
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Names of all fields, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def resolve(self, n_flames: int, cloth: Cloth) -> dict[str, np.ndarray]:
+        """Validate every field and broadcast it to one value per flame.
+
+        Args:
+            n_flames: Number of flames in the batch.
+            cloth: The scene's cloth; supplies the default structural rest length.
+
+        Returns:
+            Field name to float64 array of shape ``(n_flames,)``, or ``(n_flames, 3)`` for wind.
+
+        Raises:
+            ParamError: A value is missing, non-finite, of the wrong shape or out of range.
+        """
+        out = {name: _broadcast(name, getattr(self, name), n_flames, cloth) for name in self.field_names()}
+        bad = np.flatnonzero(out["wind_on"] + out["wind_off"] <= 0.0)
+        if bad.size:
+            raise ParamError(
+                f"wind_on + wind_off = 0 for flame {bad[0]}: the wind period must be > 0 seconds"
+            )
+        return out
+
+
+# Allowed range per field: (lower bound, lower bound inclusive). Upper bound is always +inf.
+_RANGES: dict[str, tuple[float, bool]] = {
+    "stiffness": (0.0, False),
+    "shear_stiffness": (0.0, True),
+    "flexion_stiffness": (0.0, True),
+    "damping": (0.0, True),
+    "mass": (0.0, False),
+    "rest_length": (0.0, False),
+    "buoyancy": (-math.inf, True),
+    "wind": (-math.inf, True),
+    "wind_on": (0.0, True),
+    "wind_off": (0.0, True),
+    "phase": (-math.inf, True),
+}
+VECTOR_FIELDS = frozenset({"wind"})
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _broadcast(name: str, value: Any, n_flames: int, cloth: Cloth) -> np.ndarray:
+    if name == "rest_length" and value is None:
+        value = cloth.spacing
+    shape = (3,) if name in VECTOR_FIELDS else ()
+    what = "a 3-vector" if shape else "a number"
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParamError(f"{name} = {value!r}: must be {what} or one per flame") from None
+    if arr.shape == shape:
+        arr = np.broadcast_to(arr, (n_flames, *shape))
+    elif arr.shape != (n_flames, *shape):
+        raise ParamError(
+            f"{name} has shape {arr.shape}: must be {what} for all flames or shape {(n_flames, *shape)}"
+        )
+    lower, inclusive = _RANGES[name]
+    finite = np.isfinite(arr)
+    ok = finite & ((arr >= lower) if inclusive else (arr > lower))
+    if not ok.all():
+        flame = np.argwhere(~ok)[0]
+        index = int(flame[0])
+        bad = arr[tuple(flame)] if arr.ndim == 1 else arr[index]
+        allowed = "a finite number" if lower == -math.inf else f"{'>=' if inclusive else '>'} {lower:g}"
+        raise ParamError(f"{name} = {bad!r} for flame {index}: must be {allowed}")
+    return np.ascontiguousarray(arr, dtype=np.float64)

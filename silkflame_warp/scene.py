@@ -1,0 +1,259 @@
+"""Scenes: a batch of flames with their layout, cloth, parameters and time stepping.
+
+A scene is built in Python (:meth:`Scene.grid`, or the constructor with explicit offsets) or read
+from a TOML scene file (:meth:`Scene.load`). Scene file format::
+
+    name = "torch"               # optional, defaults to the file name
+    description = "..."          # optional
+    frames = 600                 # frames `silkflame run` simulates by default, >= 1
+    frame_dt = 0.01              # seconds per frame, > 0
+    substeps = 1                 # integration steps per frame, >= 1
+    seed = 0                     # seeds random per-flame values, >= 0
+
+    [cloth]                      # silkflame_warp.Cloth fields
+    width = 10
+    height = 10
+
+    [layout]                     # either flames (+ separation) on a square grid, or offsets
+    flames = 144
+    separation = 12.0            # metres between neighbouring flames
+    # offsets = [[0, 0, 0], [12, 0, 0]]
+
+    [params]                     # silkflame_warp.FlameParams fields; each value is one of:
+    stiffness = 100.0            #   a scalar (a 3-list for wind) for every flame,
+    mass = [9.0, 10.0, 11.0]     #   a list with one value per flame,
+    phase = { min = 0.0, max = 6.0 }   # or uniform random per flame, from the seed.
+
+Unknown keys are errors. Scene files shipped with the package are found by name
+(``Scene.load("torch")``); :func:`builtin_scenes` lists them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .params import VECTOR_FIELDS, Cloth, FlameParams, ParamError
+from .stability import check_stability
+from .topology import Topology
+
+__all__ = ["Scene", "builtin_scenes"]
+
+
+@dataclass
+class Scene:
+    """A batch of flames ready to simulate.
+
+    Attributes:
+        offsets: ``(n_flames, 3)`` world position of each flame's base centre, metres. Flames
+            stand in their local XY plane, facing +Z, Y up.
+        params: Per-flame dynamics.
+        cloth: The cloth grid every flame shares.
+        frame_dt: Seconds per frame, > 0. Default 0.01, the original program's 10 ms timer.
+        substeps: Integration steps per frame, >= 1; each step is ``frame_dt / substeps``.
+        frames: Frames a run of this scene simulates by default, >= 1.
+        seed: Seed for random per-flame values, >= 0.
+        name: Short name, used for output files.
+        description: One line about the scene.
+    """
+
+    offsets: np.ndarray
+    params: FlameParams = field(default_factory=FlameParams)
+    cloth: Cloth = field(default_factory=Cloth)
+    frame_dt: float = 0.01
+    substeps: int = 1
+    frames: int = 600
+    seed: int = 0
+    name: str = "scene"
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        offsets = np.asarray(self.offsets, dtype=np.float64)
+        if offsets.ndim != 2 or offsets.shape[1] != 3 or len(offsets) == 0:
+            raise ParamError(f"offsets has shape {offsets.shape}: must be (n_flames, 3) with n_flames >= 1")
+        if not np.isfinite(offsets).all():
+            raise ParamError("offsets: every flame position must be finite")
+        self.offsets = offsets
+        if not isinstance(self.frame_dt, (int, float)) or not (0.0 < self.frame_dt < math.inf):
+            raise ParamError(f"frame_dt = {self.frame_dt!r}: must be a finite number of seconds > 0")
+        for name, lower in (("substeps", 1), ("frames", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lower:
+                raise ParamError(f"{name} = {value!r}: must be an integer >= {lower}")
+        self.resolve_params(self.params)
+
+    @property
+    def n_flames(self) -> int:
+        """Number of flames."""
+        return len(self.offsets)
+
+    @property
+    def sim_dt(self) -> float:
+        """Seconds per integration step: ``frame_dt / substeps``."""
+        return self.frame_dt / self.substeps
+
+    def resolve_params(self, params: FlameParams) -> dict[str, np.ndarray]:
+        """Validate ``params`` for this scene, including the stability of its time step.
+
+        Returns:
+            Per-flame arrays, as :meth:`FlameParams.resolve`.
+
+        Raises:
+            ParamError: A value is out of range or makes the time step unstable.
+        """
+        resolved = params.resolve(self.n_flames, self.cloth)
+        check_stability(Topology.build(self.cloth), resolved, self.sim_dt, self.substeps)
+        return resolved
+
+    @classmethod
+    def grid(
+        cls,
+        n_flames: int,
+        params: FlameParams | None = None,
+        separation: float | None = None,
+        *,
+        cloth: Cloth | None = None,
+        **kwargs: Any,
+    ) -> Scene:
+        """Lay ``n_flames`` out on a square grid in the XZ (ground) plane, centred on the origin.
+
+        Flame ``i`` goes to column ``i % c`` and row ``i // c`` with ``c = ceil(sqrt(n_flames))``,
+        like the original program's 1, 4, 9 ... 144 flame selector.
+
+        Args:
+            n_flames: Number of flames, >= 1.
+            params: Per-flame dynamics; defaults to :class:`FlameParams` ``()``.
+            separation: Distance between neighbouring flames, metres (not the cloth's point
+                spacing). Default: the cloth's width plus three point spacings.
+            cloth: The shared cloth grid; defaults to :class:`Cloth` ``()``.
+            **kwargs: Other :class:`Scene` fields (frame_dt, substeps, frames, seed, name, ...).
+        """
+        cloth = cloth or Cloth()
+        return cls(offsets=grid_offsets(n_flames, separation, cloth), params=params or FlameParams(),
+                   cloth=cloth, **kwargs)
+
+    @classmethod
+    def load(cls, source: str | Path) -> Scene:
+        """Read a TOML scene file, or a packaged scene by name (see :func:`builtin_scenes`).
+
+        Raises:
+            ParamError: The file is missing or unreadable, or a value is invalid; the message names
+                the file, the key and what is allowed.
+        """
+        path = Path(source)
+        if not path.is_file():
+            packaged = resources.files(__package__ + ".scenes") / f"{source}.toml"
+            if "/" in str(source) or not packaged.is_file():
+                names = ", ".join(builtin_scenes())
+                raise ParamError(f"scene {str(source)!r} not found: give a .toml file or one of: {names}")
+            path = Path(str(packaged))
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as e:
+            raise ParamError(f"{path}: cannot read scene file: {e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ParamError(f"{path.name}: not valid TOML: {e}") from None
+        try:
+            return _scene_from_dict(data, default_name=path.stem)
+        except ParamError as e:
+            raise ParamError(f"{path.name}: {e}") from None
+
+
+def builtin_scenes() -> list[str]:
+    """Names of the scene files shipped with the package."""
+    files = resources.files(__package__ + ".scenes").iterdir()
+    return sorted(f.name[: -len(".toml")] for f in files if f.name.endswith(".toml"))
+
+
+def grid_offsets(n_flames: int, separation: float | None, cloth: Cloth) -> np.ndarray:
+    """``(n_flames, 3)`` base positions on a square grid in the XZ plane, centred on the origin."""
+    if isinstance(n_flames, bool) or not isinstance(n_flames, (int, np.integer)) or n_flames < 1:
+        raise ParamError(f"layout.flames = {n_flames!r}: must be an integer >= 1")
+    if separation is None:
+        separation = (cloth.width - 1 + 3) * float(cloth.spacing)
+    if not isinstance(separation, (int, float)) or not (0.0 < separation < math.inf):
+        raise ParamError(f"layout.separation = {separation!r}: must be a finite distance > 0 (metres)")
+    columns = math.ceil(math.sqrt(n_flames))
+    rows = math.ceil(n_flames / columns)
+    i = np.arange(n_flames)
+    col, row = i % columns, i // columns
+    return np.stack(
+        [(col - (columns - 1) / 2.0) * separation, np.zeros(n_flames), (row - (rows - 1) / 2.0) * separation],
+        axis=1,
+    )
+
+
+_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "cloth", "layout", "params"}
+_LAYOUT_KEYS = {"flames", "separation", "offsets"}
+
+
+def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
+    if not isinstance(table, dict):
+        raise ParamError(f"{where or 'scene'} must be a table")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ParamError(f"unknown key {prefix}{unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+    return table
+
+
+def _scene_from_dict(data: dict, default_name: str) -> Scene:
+    _check_keys(data, _TOP_KEYS, "")
+    cloth_table = _check_keys(data.get("cloth", {}), {f.name for f in dataclasses.fields(Cloth)}, "cloth")
+    cloth = Cloth(**cloth_table)
+    layout = _check_keys(data.get("layout", {}), _LAYOUT_KEYS, "layout")
+    if "offsets" in layout:
+        if "separation" in layout:
+            raise ParamError("layout: give either offsets or separation, not both")
+        try:
+            offsets = np.asarray(layout["offsets"], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ParamError("layout.offsets must be a list of [x, y, z] positions") from None
+        if offsets.ndim != 2 or offsets.shape[1:] != (3,):
+            raise ParamError(f"layout.offsets has shape {offsets.shape}: must be a list of [x, y, z] positions")
+        if "flames" in layout and layout["flames"] != len(offsets):
+            raise ParamError(f"layout.flames = {layout['flames']!r} but layout.offsets lists {len(offsets)} flames")
+    else:
+        offsets = grid_offsets(layout.get("flames", 1), layout.get("separation"), cloth)
+
+    seed = data.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ParamError(f"seed = {seed!r}: must be an integer >= 0")
+    names = FlameParams.field_names()
+    table = _check_keys(data.get("params", {}), set(names), "params")
+    values = {
+        key: _per_flame_value(key, value, len(offsets), np.random.default_rng([seed, names.index(key)]))
+        for key, value in table.items()
+    }
+    params = FlameParams(**values)
+    try:
+        params.resolve(len(offsets), cloth)
+    except ParamError as e:
+        raise ParamError(f"params.{e}") from None
+    kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description") if k in data}
+    return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", default_name)),
+                 **kwargs)
+
+
+def _per_flame_value(key: str, value: Any, n_flames: int, rng: np.random.Generator) -> Any:
+    """A scene-file value as FlameParams takes it; ``{min, max}`` tables become random arrays."""
+    if not isinstance(value, dict):
+        return value
+    _check_keys(value, {"min", "max"}, f"params.{key}")
+    if set(value) != {"min", "max"}:
+        raise ParamError(f"params.{key}: a random range needs both min and max")
+    shape = (n_flames, 3) if key in VECTOR_FIELDS else (n_flames,)
+    try:
+        lo, hi = (np.broadcast_to(np.asarray(value[k], dtype=np.float64), shape[1:]) for k in ("min", "max"))
+    except (TypeError, ValueError):
+        raise ParamError(f"params.{key}: min and max must be {'3-vectors' if shape[1:] else 'numbers'}") from None
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo <= hi).all()):
+        raise ParamError(f"params.{key}: range min = {value['min']!r}, max = {value['max']!r} must be finite with min <= max")
+    return rng.uniform(lo, hi, size=shape)

@@ -1,0 +1,53 @@
+"""Stability of the explicit (semi-implicit Euler) integrator for a cloth and its parameters."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import ParamError
+from .topology import Topology
+
+__all__ = ["check_stability", "max_stable_dt"]
+
+
+def max_stable_dt(topology: Topology, params: dict[str, np.ndarray]) -> np.ndarray:
+    """Largest stable semi-implicit Euler step per flame, seconds.
+
+    For a damped oscillator, semi-implicit Euler is stable iff dt^2 w^2 + 2 dt g < 4, where w^2
+    and g bound the largest eigenvalues of M^-1 K and M^-1 C. With equal point masses m, a point
+    whose springs have total stiffness S gives the bound w^2 <= 2 max(S) / m (and likewise for the
+    dampers), which also covers the geometric stiffness of stretched springs. This returns the
+    root of dt^2 w^2 + 2 dt g = 4.
+
+    Args:
+        topology: The cloth grid.
+        params: Resolved per-flame parameters (:meth:`FlameParams.resolve`).
+
+    Returns:
+        ``(n_flames,)`` float64.
+    """
+    k = np.stack([params["stiffness"], params["shear_stiffness"], params["flexion_stiffness"]], axis=1)
+    rows = np.unique(topology.springs_per_point, axis=0)  # a handful of distinct neighbourhoods
+    stiffness_sum = (k @ rows.T).max(axis=1)
+    damper_count = rows.sum(axis=1).max()
+    w2 = 2.0 * stiffness_sum / params["mass"]
+    g = 2.0 * damper_count * params["damping"] / params["mass"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dt = np.where(w2 > 0, (np.sqrt(g * g + 4.0 * w2) - g) / w2, np.where(g > 0, 2.0 / g, np.inf))
+    return dt
+
+
+def check_stability(topology: Topology, params: dict[str, np.ndarray], sim_dt: float, substeps: int) -> None:
+    """Raise :class:`ParamError` naming the first flame whose step ``sim_dt`` is unstable."""
+    limit = max_stable_dt(topology, params)
+    bad = np.flatnonzero(sim_dt >= limit)
+    if bad.size:
+        i = int(bad[0])
+        need = math.floor(sim_dt * substeps / limit[i]) + 1
+        raise ParamError(
+            f"time step {sim_dt:g} s is unstable for flame {i} (stiffness={params['stiffness'][i]:g}, "
+            f"damping={params['damping'][i]:g}, mass={params['mass'][i]:g}): explicit integration needs a "
+            f"step below {limit[i]:.4g} s; use substeps >= {need} or a smaller frame_dt"
+        )
