@@ -175,7 +175,7 @@ def _broadcast(name: str, value: Any, n_flames: int, cloth: Cloth) -> np.ndarray
     if not ok.all():
         flame = np.argwhere(~ok)[0]
         index = int(flame[0])
-        bad = arr[tuple(flame)] if arr.ndim == 1 else arr[index]
+        bad = arr[index].tolist()
         allowed = "a finite number" if lower == -math.inf else f"{'>=' if inclusive else '>'} {lower:g}"
-        raise ParamError(f"{name} = {bad!r} for flame {index}: must be {allowed}")
+        raise ParamError(f"{name} = {bad} for flame {index}: must be {allowed}")
     return np.ascontiguousarray(arr, dtype=np.float64)

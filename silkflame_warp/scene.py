@@ -200,7 +200,7 @@ def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
     unknown = sorted(set(table) - allowed)
     if unknown:
         prefix = f"{where}." if where else ""
-        raise ParamError(f"unknown key {prefix}{unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
+        raise ParamError(f"unknown key {prefix + unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")
     return table
 
 

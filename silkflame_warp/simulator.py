@@ -37,11 +37,13 @@ def resolve_device(device: str | wp.context.Device | None = None) -> wp.context.
             return wp.get_device("cuda:0")
         log.info("no CUDA device available; running on the CPU")
         return wp.get_device("cpu")
-    try:
-        return wp.get_device(device)
-    except (RuntimeError, ValueError):
-        names = ", ".join(d.alias for d in wp.get_devices())
-        raise ParamError(f"device {str(device)!r} is not available; available devices: {names}") from None
+    if not (str(device).startswith("cuda") and not wp.is_cuda_available()):
+        try:
+            return wp.get_device(device)
+        except (RuntimeError, ValueError):
+            pass
+    names = ", ".join(d.alias for d in wp.get_devices())
+    raise ParamError(f"device {str(device)!r} is not available; available devices: {names}")
 
 
 class Simulator:

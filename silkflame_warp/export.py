@@ -1,0 +1,121 @@
+"""Running a simulation into an output file: the writer for a path, and the frame loop."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import warp as wp
+
+from .npz import NpzWriter
+from .params import ParamError
+from .simulator import Simulator
+
+__all__ = ["OUTPUT_SUFFIXES", "RunStats", "open_writer", "simulate"]
+
+OUTPUT_SUFFIXES = (".npz",)
+
+
+def open_writer(path: str | Path, sim: Simulator, frames: int):
+    """A writer for ``frames`` frames of ``sim``, the first being its current frame.
+
+    The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`.
+
+    Raises:
+        ParamError: Unknown suffix, or the file cannot be written.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    model = sim.model
+    if suffix == ".npz":
+        return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=sim.scene.frame_dt,
+                         start_frame=sim.frame)
+    raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; use one of: {', '.join(OUTPUT_SUFFIXES)}")
+
+
+@dataclass(frozen=True)
+class RunStats:
+    """What a :func:`simulate` call did.
+
+    Attributes:
+        frames: Frames simulated.
+        n_flames: Flames in the scene.
+        device: Device the simulation ran on.
+        sim_seconds: Wall time spent stepping, synchronised with the device.
+        output_seconds: Wall time spent copying frames back and writing them.
+        path: The file written, or None.
+    """
+
+    frames: int
+    n_flames: int
+    device: str
+    sim_seconds: float
+    output_seconds: float
+    path: Path | None
+
+    @property
+    def sim_fps(self) -> float:
+        """Simulated frames per second of stepping alone."""
+        return self.frames / self.sim_seconds if self.sim_seconds > 0 else float("inf")
+
+    @property
+    def total_fps(self) -> float:
+        """Frames per second including output."""
+        total = self.sim_seconds + self.output_seconds
+        return self.frames / total if total > 0 else float("inf")
+
+
+def simulate(
+    sim: Simulator,
+    frames: int,
+    out: str | Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunStats:
+    """Step ``sim`` by ``frames`` frames, writing every frame to ``out`` if given.
+
+    The file holds ``frames + 1`` frames: the current one, then one per step. It appears only
+    once the whole run has succeeded.
+
+    Args:
+        sim: The simulator, at any frame.
+        frames: Frames to simulate, >= 1.
+        out: Output file; its suffix picks the format (:func:`open_writer`).
+        progress: Called as ``progress(done, frames)`` now and then.
+    """
+    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+        raise ParamError(f"frames = {frames!r}: must be an integer >= 1")
+    writer = open_writer(out, sim, frames + 1) if out is not None else None
+    sim_seconds = output_seconds = 0.0
+    chunk = 1 if writer else max(1, frames // 100)
+    try:
+        if writer:
+            start = time.perf_counter()
+            writer.write(sim.positions(local=True), sim.velocities())
+            output_seconds += time.perf_counter() - start
+        done = 0
+        while done < frames:
+            n = min(chunk, frames - done)
+            start = time.perf_counter()
+            sim.step(n)
+            wp.synchronize_device(sim.device)
+            sim_seconds += time.perf_counter() - start
+            if writer:
+                start = time.perf_counter()
+                writer.write(sim.positions(local=True), sim.velocities())
+                output_seconds += time.perf_counter() - start
+            done += n
+            if progress:
+                progress(done, frames)
+        if writer:
+            start = time.perf_counter()
+            path = writer.close()
+            output_seconds += time.perf_counter() - start
+        else:
+            path = None
+    except BaseException:
+        if writer:
+            writer.abort()
+        raise
+    return RunStats(frames, sim.n_flames, sim.device.alias, sim_seconds, output_seconds, path)

@@ -1,0 +1,101 @@
+"""Writing simulated frames to a NumPy ``.npz`` archive, streamed frame by frame.
+
+Arrays in the archive:
+
+* ``positions``: ``(frames, n_flames, n_points, 3)`` float32 world-space positions, metres.
+* ``offsets``: ``(n_flames, 3)`` float64 world position of each flame's local origin.
+* ``faces``: ``(n_quads, 4)`` int32 quad corners; ``uvs``: ``(n_points, 2)`` float32.
+* ``time``: ``(frames,)`` float64 simulated time of each frame, seconds.
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ._io import atomic_path
+from .params import ParamError
+from .topology import Topology
+
+__all__ = ["NpzWriter"]
+
+
+class NpzWriter:
+    """Streams frames into a ``.npz`` file without holding past frames in memory.
+
+    The archive appears at ``path`` only when :meth:`close` succeeds; until then it is written to
+    a temporary file beside it, which :meth:`abort` (or an exception in a ``with`` block) removes.
+
+    Args:
+        path: Output file, ending in ``.npz``.
+        topology: The cloth grid shared by all flames.
+        offsets: ``(n_flames, 3)`` world offsets of the flames.
+        frames: Number of frames that will be written.
+        frame_dt: Seconds per frame.
+        start_frame: Frame number of the first frame written; frame k is at ``k * frame_dt`` s.
+    """
+
+    def __init__(self, path, topology: Topology, offsets: np.ndarray, *, frames: int, frame_dt: float,
+                 start_frame: int = 0):
+        self.path = Path(path)
+        if self.path.suffix != ".npz":
+            raise ParamError(f"output {self.path}: an NpzWriter writes .npz files")
+        self._offsets = np.asarray(offsets, dtype=np.float64)
+        self._frames, self._written = frames, 0
+        self._times = (start_frame + np.arange(frames)) * frame_dt
+        self._atomic = atomic_path(self.path)
+        try:
+            self._tmp = self._atomic.__enter__()
+        except OSError as e:
+            raise ParamError(f"output {self.path}: cannot write there: {e.strerror}") from None
+        self._zip = zipfile.ZipFile(self._tmp, "w", allowZip64=True)
+        for name, array in (("offsets", self._offsets), ("faces", topology.faces), ("uvs", topology.uvs),
+                            ("time", self._times)):
+            self._zip.writestr(f"{name}.npy", _npy_bytes(array))
+        n_flames, n_points = len(self._offsets), topology.n_points
+        self._stream = self._zip.open("positions.npy", "w", force_zip64=True)
+        np.lib.format.write_array_header_2_0(
+            self._stream, {"descr": "<f4", "fortran_order": False, "shape": (frames, n_flames, n_points, 3)}
+        )
+
+    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
+        """Append one frame of local-frame positions ``(n_flames, n_points, 3)``."""
+        if self._written >= self._frames:
+            raise ValueError(f"all {self._frames} frames have already been written")
+        world = (positions + self._offsets[:, None, :]).astype("<f4")
+        self._stream.write(world.tobytes())
+        self._written += 1
+
+    def close(self) -> Path:
+        """Finish the archive and move it into place. Returns the path written."""
+        if self._written != self._frames:
+            self.abort()
+            raise ValueError(f"{self._written} of {self._frames} frames were written; nothing saved")
+        self._stream.close()
+        self._zip.close()
+        self._atomic.__exit__(None, None, None)
+        return self.path
+
+    def abort(self) -> None:
+        """Discard the archive; any earlier file at ``path`` is left untouched."""
+        self._stream.close()
+        self._zip.close()
+        self._atomic.__exit__(RuntimeError, RuntimeError("aborted"), None)
+
+    def __enter__(self) -> NpzWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.ascontiguousarray(array))
+    return buffer.getvalue()

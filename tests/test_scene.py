@@ -1,0 +1,126 @@
+"""Scenes: layout, loading the packaged files, and clear errors for bad input."""
+
+import logging
+
+import numpy as np
+import pytest
+import warp as wp
+
+from silkflame_warp import Cloth, FlameParams, ParamError, Scene, Simulator, builtin_scenes, resolve_device
+
+
+def test_packaged_scenes_load():
+    assert {"torch", "grid144", "variety"} <= set(builtin_scenes())
+    torch = Scene.load("torch")
+    assert torch.n_flames == 1 and torch.cloth == Cloth() and torch.frame_dt == 0.01 and torch.substeps == 1
+    p = torch.params.resolve(1, torch.cloth)
+    assert (p["stiffness"], p["damping"], p["mass"], p["wind_on"], p["wind_off"]) == (100, 0.1, 10, 1, 5)
+    np.testing.assert_array_equal(p["wind"], [[0, 0, -10]])
+    assert Scene.load("grid144").n_flames == 144
+
+
+def test_random_per_flame_values_are_seeded_and_in_range():
+    a, b = Scene.load("variety"), Scene.load("variety")
+    for name in ("stiffness", "buoyancy", "phase", "wind"):
+        np.testing.assert_array_equal(getattr(a.params, name), getattr(b.params, name))
+    assert a.params.stiffness.shape == (16,) and a.params.wind.shape == (16, 3)
+    assert 70 <= a.params.stiffness.min() and a.params.stiffness.max() <= 140
+    assert np.ptp(a.params.stiffness) > 20  # they really vary
+    assert (a.params.wind[:, 2] <= -6).all() and (a.params.wind[:, 2] >= -12).all()
+    assert not np.allclose(a.params.stiffness, a.params.buoyancy)  # each field its own stream
+
+
+def test_grid_layout_is_square_and_centred():
+    s = Scene.grid(144, separation=12.0)
+    xs, zs = np.unique(s.offsets[:, 0]), np.unique(s.offsets[:, 2])
+    assert len(xs) == len(zs) == 12 and np.allclose(np.diff(xs), 12.0) and np.allclose(np.diff(zs), 12.0)
+    np.testing.assert_allclose(s.offsets.mean(axis=0), 0.0, atol=1e-9)
+    assert (s.offsets[:, 1] == 0).all()
+    five = Scene.grid(5)
+    assert len(np.unique(five.offsets[:, 0])) == 3 and len(np.unique(five.offsets[:, 2])) == 2
+    assert np.diff(np.unique(five.offsets[:, 0]))[0] == pytest.approx(12.0)  # default: cloth width + 3
+
+
+def write(tmp_path, text):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("frames = 10\nstifness = 3\n", r"unknown key 'stifness'"),
+        ("[params]\nstifness = 3\n", r"unknown key 'params\.stifness'; allowed: .*buoyancy"),
+        ("[cloth]\nwidth = 1\n", r"cloth\.width = 1: must be an integer >= 2"),
+        ("[cloth]\ncolour = 1\n", r"unknown key 'cloth\.colour'"),
+        ("[layout]\nflames = 3\n[params]\nmass = [1.0, -2.0, 3.0]\n", r"params\.mass = -2\.0 for flame 1: must be > 0"),
+        ("[layout]\nflames = 3\n[params]\nmass = [1.0, 2.0]\n", r"params\.mass has shape \(2,\)"),
+        ("[params]\nwind = [1.0, 2.0]\n", r"params\.wind has shape"),
+        ("[params]\nbuoyancy = 'up'\n", r"params\.buoyancy = 'up'"),
+        ("[params]\nphase = { min = 3.0, max = 1.0 }\n", r"params\.phase: range .*min <= max"),
+        ("[params]\nphase = { min = 3.0 }\n", r"params\.phase: a random range needs both"),
+        ("[params]\nwind_on = 0.0\nwind_off = 0.0\n", r"wind_on \+ wind_off = 0"),
+        ("frame_dt = -0.01\n", r"frame_dt = -0\.01: must be"),
+        ("substeps = 0\n", r"substeps = 0: must be an integer >= 1"),
+        ("frames = 2.5\n", r"frames = 2\.5"),
+        ("[layout]\nflames = 0\n", r"layout\.flames = 0"),
+        ("[layout]\nflames = 2\noffsets = [[0, 0, 0]]\n", r"layout\.flames = 2 but layout\.offsets lists 1"),
+        ("[layout]\noffsets = [[0, 0]]\n", r"layout\.offsets has shape"),
+        ("[layout]\nseparation = 5\noffsets = [[0, 0, 0]]\n", r"either offsets or separation"),
+        ("[params]\nstiffness = 1e7\n", r"unstable for flame 0 .*substeps >="),
+        ("frames = \n", r"not valid TOML"),
+    ],
+)
+def test_scene_file_errors_name_the_field(tmp_path, text, message):
+    with pytest.raises(ParamError, match=message) as err:
+        Scene.load(write(tmp_path, text))
+    assert str(err.value).startswith("bad.toml: ")
+    assert "\n" not in str(err.value)
+
+
+def test_offsets_layout_and_missing_scene(tmp_path):
+    s = Scene.load(write(tmp_path, "[layout]\noffsets = [[0, 0, 0], [3, 1, 2]]\n"))
+    np.testing.assert_array_equal(s.offsets, [[0, 0, 0], [3, 1, 2]])
+    with pytest.raises(ParamError, match=r"scene 'no_such_scene' not found: .*torch"):
+        Scene.load("no_such_scene")
+
+
+@pytest.mark.parametrize(
+    "params,message",
+    [
+        (FlameParams(stiffness=0.0), r"stiffness = 0\.0 for flame 0: must be > 0"),
+        (FlameParams(damping=-1.0), r"damping = -1\.0 for flame 0: must be >= 0"),
+        (FlameParams(mass=float("nan")), r"mass = nan for flame 0"),
+        (FlameParams(rest_length=[1.0, 0.0]), r"rest_length = 0\.0 for flame 1"),
+        (FlameParams(wind=[[0, 0, 1], [0, float("inf"), 0]]), r"wind = \[0\.0, inf, 0\.0\] for flame 1: must be a finite number"),
+        (FlameParams(phase=[0.0, 1.0, 2.0]), r"phase has shape \(3,\)"),
+    ],
+)
+def test_param_errors_name_field_flame_and_range(params, message):
+    with pytest.raises(ParamError, match=message):
+        Scene.grid(2, params)
+
+
+def test_set_params_rejects_unknown_and_bad_values():
+    sim = Simulator(Scene.grid(2), device="cpu")
+    with pytest.raises(ParamError, match="unknown parameter 'stifness'"):
+        sim.set_params(stifness=1.0)
+    with pytest.raises(ParamError, match="mass = -1.0 for flame 0"):
+        sim.set_params(mass=[-1.0, 2.0])
+    np.testing.assert_array_equal(sim.params.mass, [10.0, 10.0])
+
+
+def test_devices(caplog):
+    assert resolve_device("cpu").alias == "cpu"
+    with pytest.raises(ParamError, match=r"device 'cuda:7' is not available; available devices: .*cpu"):
+        resolve_device("cuda:7")
+    with pytest.raises(ParamError, match="device 'tpu' is not available"):
+        resolve_device("tpu")
+    with caplog.at_level(logging.INFO, logger="silkflame_warp"):
+        auto = resolve_device(None)
+    if wp.is_cuda_available():
+        assert auto.is_cuda
+    else:
+        assert auto.alias == "cpu"
+        assert [r.getMessage() for r in caplog.records] == ["no CUDA device available; running on the CPU"]
