@@ -60,7 +60,7 @@ class StagingDir:
         try:
             for name in names:
                 src, dst = self.path / name, self.dest_dir / name
-                if src.is_dir() and (dst.exists() or dst.is_symlink()):
+                if (src.is_dir() or dst.is_dir()) and os.path.lexists(dst):
                     os.replace(dst, self.path / f".old.{name}")
                 os.replace(src, dst)
         finally:

@@ -43,7 +43,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
     sim = Simulator(scene, device=args.device)
     flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
     print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}")
-    stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name))
+    stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name), clip_frames=args.clip_frames)
     line = f"simulated {frames} frames in {stats.sim_seconds:.3f} s: {stats.sim_fps:,.0f} frames/s"
     if stats.path is not None:
         line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}"
@@ -65,7 +65,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", help="scene .toml file, or the name of a packaged scene (e.g. torch)")
     run.add_argument("--frames", type=int, help="frames to simulate (default: the scene's frames)")
     run.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
-    run.add_argument("--out", help="write all frames to this file (.npz)")
+    run.add_argument("--out", help="write all frames to this file: .usda, .usdc, .usd, .usdz or .npz")
+    run.add_argument("--clip-frames", type=int, metavar="N",
+                     help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
     run.set_defaults(func=_cmd_run)
     return parser
 

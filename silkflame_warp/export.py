@@ -15,22 +15,30 @@ from .simulator import Simulator
 
 __all__ = ["OUTPUT_SUFFIXES", "RunStats", "open_writer", "simulate"]
 
-OUTPUT_SUFFIXES = (".npz",)
+USD_SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
+OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
 
 
-def open_writer(path: str | Path, sim: Simulator, frames: int):
+def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int | None = None):
     """A writer for ``frames`` frames of ``sim``, the first being its current frame.
 
-    The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`.
+    The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`. USD files take the
+    scene's look (textures, textured, sequencing) and, with ``clip_frames``, store their time
+    samples in value clips of that many frames (:class:`~silkflame_warp.usd.UsdWriter`).
 
     Raises:
         ParamError: Unknown suffix, or the file cannot be written.
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    model = sim.model
+    model, scene = sim.model, sim.scene
+    if suffix in USD_SUFFIXES:
+        from .usd import UsdWriter
+
+        return UsdWriter(path, model.topology, model.offsets, textures=scene.textures, frame_dt=scene.frame_dt,
+                         sequencing=scene.sequencing, textured=scene.textured, clip_frames=clip_frames)
     if suffix == ".npz":
-        return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=sim.scene.frame_dt,
+        return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
                          start_frame=sim.frame)
     raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; use one of: {', '.join(OUTPUT_SUFFIXES)}")
 
@@ -72,6 +80,7 @@ def simulate(
     frames: int,
     out: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
+    clip_frames: int | None = None,
 ) -> RunStats:
     """Step ``sim`` by ``frames`` frames, writing every frame to ``out`` if given.
 
@@ -83,10 +92,11 @@ def simulate(
         frames: Frames to simulate, >= 1.
         out: Output file; its suffix picks the format (:func:`open_writer`).
         progress: Called as ``progress(done, frames)`` now and then.
+        clip_frames: For USD output, frames per value clip (bounds memory on long runs).
     """
     if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
         raise ParamError(f"frames = {frames!r}: must be an integer >= 1")
-    writer = open_writer(out, sim, frames + 1) if out is not None else None
+    writer = open_writer(out, sim, frames + 1, clip_frames) if out is not None else None
     sim_seconds = output_seconds = 0.0
     chunk = 1 if writer else max(1, frames // 100)
     try:

@@ -24,6 +24,11 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     mass = [9.0, 10.0, 11.0]     #   a list with one value per flame,
     phase = { min = 0.0, max = 6.0 }   # or uniform random per flame, from the seed.
 
+    [look]                       # how flames are drawn and exported
+    textures = [0, 3, 5]         # flame texture per flame (0..7), one for all, or omitted: random
+    textured = true              # false: the plain cloth texture instead of flames
+    sequencing = false           # true: textures cycle over time, opacity follows the motion
+
 Unknown keys are errors. Scene files shipped with the package are found by name
 (``Scene.load("torch")``); :func:`builtin_scenes` lists them.
 """
@@ -62,6 +67,11 @@ class Scene:
         seed: Seed for random per-flame values, >= 0.
         name: Short name, used for output files.
         description: One line about the scene.
+        textures: Flame texture of each flame, 0..7: one int for all, one per flame, or None to
+            draw them at random from ``seed`` (reproducibly). Stored as an ``(n_flames,)`` array.
+        textured: Draw flame textures; False draws the plain cloth texture instead.
+        sequencing: Cycle each flame through the textures over time, with opacity that follows
+            the cloth's motion (see :mod:`silkflame_warp.usd`).
     """
 
     offsets: np.ndarray
@@ -73,6 +83,9 @@ class Scene:
     seed: int = 0
     name: str = "scene"
     description: str = ""
+    textures: Any = None
+    textured: bool = True
+    sequencing: bool = False
 
     def __post_init__(self) -> None:
         offsets = np.asarray(self.offsets, dtype=np.float64)
@@ -87,6 +100,10 @@ class Scene:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < lower:
                 raise ParamError(f"{name} = {value!r}: must be an integer >= {lower}")
+        for name in ("textured", "sequencing"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ParamError(f"look.{name} = {getattr(self, name)!r}: must be true or false")
+        self.textures = _resolve_textures(self.textures, self.n_flames, self.seed)
         self.resolve_params(self.params)
 
     @property
@@ -190,8 +207,26 @@ def grid_offsets(n_flames: int, separation: float | None, cloth: Cloth) -> np.nd
     )
 
 
-_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "cloth", "layout", "params"}
+_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "cloth", "layout", "params", "look"}
 _LAYOUT_KEYS = {"flames", "separation", "offsets"}
+_LOOK_KEYS = {"textures", "textured", "sequencing"}
+
+
+def _resolve_textures(textures: Any, n_flames: int, seed: int) -> np.ndarray:
+    """``(n_flames,)`` int32 flame texture indices, drawn from ``seed`` when ``textures`` is None."""
+    from .textures import N_FLAME_TEXTURES, choose_textures
+
+    if textures is None:
+        return choose_textures(n_flames, seed)
+    arr = np.asarray(textures)
+    if arr.ndim == 0:
+        arr = np.full(n_flames, arr)
+    if arr.shape != (n_flames,) or not np.issubdtype(arr.dtype, np.integer):
+        raise ParamError(f"look.textures = {textures!r}: must be an integer or {n_flames} integers, each 0..7")
+    bad = np.flatnonzero((arr < 0) | (arr >= N_FLAME_TEXTURES))
+    if bad.size:
+        raise ParamError(f"look.textures = {int(arr[bad[0]])} for flame {bad[0]}: must be 0..{N_FLAME_TEXTURES - 1}")
+    return arr.astype(np.int32)
 
 
 def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
@@ -238,6 +273,7 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
     except ParamError as e:
         raise ParamError(f"params.{e}") from None
     kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description") if k in data}
+    kwargs.update(_check_keys(data.get("look", {}), _LOOK_KEYS, "look"))
     return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", default_name)),
                  **kwargs)
 

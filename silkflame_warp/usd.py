@@ -1,0 +1,532 @@
+"""Writing simulated flames to a USD file, one time sample per frame.
+
+The stage is Y up with one unit per metre (``upAxis = "Y"``, ``metersPerUnit = 1``); time codes
+are frame indices, ``timeCodesPerSecond = framesPerSecond = 1 / frame_dt``, from 0 to the last
+frame written.
+
+Stage layout::
+
+    /Flames                      Xform, the default prim
+        flame_0000               Xform, translate op (double) = the flame's world offset
+            mesh                 Mesh in the flame's local frame
+        ...
+        Looks                    Scope holding the materials
+            flame_texture_3      Material for flame texture 3 (one per texture used), or
+            cloth                the single cloth material when texturing is off, or
+            flame_0000           with sequencing, one material per flame, named like the flame
+                Surface          UsdPreviewSurface
+                Texture          UsdUVTexture
+                StReader         UsdPrimvarReader_float2 reading "st"
+                StTransform      UsdTransform2d between StReader and Texture (sequencing only)
+
+Each mesh has its topology and ``primvars:st`` (vertex texCoord2f) written once, and ``points``
+and ``extent`` (plus ``velocities`` when the simulator gives them) sampled every frame, all in
+float32 local coordinates; the flame's offset lives in its Xform, in double precision. It is
+double sided with ``subdivisionScheme = "none"``. No normals are written: the cloth deforms every
+frame, so normals would be as large as the points themselves, and renderers derive them from the
+points of an unsubdivided mesh anyway. ``primvars:silkflame:texture`` (constant int) records the
+flame's texture index. Meshes are bound to their material with ``UsdShade.MaterialBindingAPI``.
+
+Every material is the same small network: the texture's ``rgb`` drives both ``diffuseColor`` and
+``emissiveColor``, its ``a`` drives ``opacity`` (``opacityThreshold = 0``, a smooth blend), wrap
+is clamp and the colour is read as sRGB. Textures are copied beside the file and referenced by
+relative paths: ``<file name>.assets/textures/`` for .usda/.usdc/.usd, ``textures/`` inside the
+package for .usdz (whose layer is a .usdc).
+
+Texture sequencing (Balci & Foroosh 2006: a sequence of flame textures with variable
+transparency) is written so that any USD viewer plays it with no custom code. The eight flame
+textures are tiled into one atlas image, ``atlas.png`` (:data:`ATLAS_COLUMNS` across). Each flame
+gets its own material whose UsdTransform2d picks one atlas cell per frame: flame ``i`` at frame
+``f`` shows texture ``(textures[i] + floor(f * frame_dt * SEQUENCE_RATE)) % 8``, so flames cycle
+through the textures at :data:`SEQUENCE_RATE` textures per second, each starting at its own. The
+UsdUVTexture's ``scale`` input is ``(1, 1, 1, opacity)`` with ``opacity = 1 / (1 + s / s_ref)``,
+where ``s`` is the mean point speed of the flame that frame (from the given velocities, else from
+the displacement since the previous frame, 0 on the first frame) and ``s_ref`` is the cloth's
+rest height per second: a calm flame is drawn fully, one whose points move on average by its own
+height per second at half opacity, so fast, turbulent motion looks thinner and more wispy.
+The cell translation is sampled every frame, so a change of cell is at most one frame of linear
+interpolation (only visible with sub-frame motion blur).
+
+With ``clip_frames`` set, every time-sampled attribute goes into value clips instead of the main
+layer: ``<assets>/clips/clip_0000.usdc`` holds frames 0 .. clip_frames - 1 and so on, each saved
+and released from memory as soon as it is full, so memory does not grow with the length of the
+shot. The main layer keeps the topology, materials and the clip metadata (clip set
+``"silkflame"`` on ``/Flames``: assetPaths, primPath, active, times, and a manifest,
+``<assets>/clips/manifest.usda``). Clip times equal stage times. ``<assets>`` is
+``<file name>.assets`` beside a .usda/.usdc/.usd file and the package root inside a .usdz.
+
+Files appear only when :meth:`UsdWriter.close` succeeds: everything is written into a hidden
+staging folder beside the destination and moved into place, the main file last.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+try:
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdUtils, Vt
+except ImportError as exc:  # pragma: no cover - depends on the environment
+    raise ImportError("writing USD needs the USD Python bindings: pip install usd-core") from exc
+
+from ._io import StagingDir
+from .params import ParamError
+from .textures import N_FLAME_TEXTURES, cloth_texture_path, flame_texture_path, load_texture
+from .topology import Topology
+
+__all__ = ["UsdWriter"]
+
+SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
+"""File name suffixes :class:`UsdWriter` accepts."""
+
+ROOT = Sdf.Path("/Flames")
+LOOKS = "Looks"
+CLIP_SET = "silkflame"
+SEQUENCE_RATE = 10.0
+"""Texture sequencing: flame textures shown per second."""
+ATLAS_COLUMNS = 4
+"""Texture sequencing: atlas cells across (the eight textures make a 4 x 2 atlas)."""
+_ANIMATED = {  # the time-sampled attributes of one flame and their types
+    "points": Sdf.ValueTypeNames.Point3fArray,
+    "extent": Sdf.ValueTypeNames.Float3Array,
+    "velocities": Sdf.ValueTypeNames.Vector3fArray,
+    "translation": Sdf.ValueTypeNames.Float2,  # sequencing only
+    "opacity": Sdf.ValueTypeNames.Float4,  # sequencing only
+}
+
+
+class UsdWriter:
+    """Streams the frames of a batch of flames into a USD file.
+
+    Use as a context manager: leaving the block normally closes (saves) the file, an exception
+    aborts it, leaving any previous file at ``path`` untouched.
+
+    Args:
+        path: Destination, ending in .usda, .usdc, .usd (binary) or .usdz.
+        topology: The cloth grid every flame shares.
+        offsets: ``(n_flames, 3)`` world position of each flame's local origin, metres.
+        textures: ``(n_flames,)`` int flame texture index of each flame, ``0..7``.
+        frame_dt: Seconds between frames, > 0.
+        names: Optional ``n_flames`` distinct USD identifiers for the flame prims, instead of
+            ``flame_0000``, ``flame_0001``, ... (``"Looks"`` is reserved).
+        sequencing: Animate each flame's texture and transparency (see the module docstring).
+        clip_frames: Frames per value clip; ``None`` keeps every sample in the main layer.
+        textured: ``False`` shows the bare cloth: one material with the cloth texture.
+
+    Raises:
+        ParamError: A bad suffix, an unwritable destination or an invalid argument.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        topology: Topology,
+        offsets: np.ndarray,
+        *,
+        textures: np.ndarray,
+        frame_dt: float,
+        names: list[str] | None = None,
+        sequencing: bool = False,
+        clip_frames: int | None = None,
+        textured: bool = True,
+    ) -> None:
+        self.path = _check_path(path)
+        self._offsets = _check_offsets(offsets)
+        n = len(self._offsets)
+        self._textures = _check_textures(textures, n)
+        self._names = _check_names(names, n)
+        self._frame_dt = _check_frame_dt(frame_dt)
+        self._clip_frames = _check_clip_frames(clip_frames)
+        if sequencing and not textured:
+            raise ParamError("sequencing = True needs textured = True: it animates the flame textures")
+        self._topology = topology
+        self._sequencing = bool(sequencing)
+        self._n_frames = 0
+        self._saved = False
+        self._previous: np.ndarray | None = None
+        self._clip_layer: Sdf.Layer | None = None
+        self._clip_starts: list[int] = []
+        self._animated: list[dict[str, Sdf.Path]] = []  # per flame: _ANIMATED key -> attribute
+        try:
+            self._staging = StagingDir(self.path.parent, self.path.name)
+        except OSError as exc:
+            raise ParamError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        try:
+            usdz = self.path.suffix == ".usdz"
+            self._layer_name = f"{self.path.stem}.usdc" if usdz else self.path.name
+            self._assets = "" if usdz else f"{self.path.name}.assets"
+            self._stage = self._create_stage(textured)
+        except BaseException:
+            self._staging.discard()
+            raise
+
+    # ----------------------------------------------------------------------------- public API
+
+    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
+        """Append one frame at time code = the number of frames written before it.
+
+        Args:
+            positions: ``(n_flames, n_points, 3)`` local-frame point positions, metres.
+            velocities: Optional array of the same shape, m/s; written as the meshes'
+                ``velocities`` (motion blur) and used by texture sequencing.
+
+        Raises:
+            ParamError: An array of the wrong shape.
+            RuntimeError: The writer is already closed.
+        """
+        if self._stage is None:
+            raise RuntimeError("UsdWriter.write() after close() or abort()")
+        shape = (len(self._offsets), self._topology.n_points, 3)
+        positions = _check_frame("positions", positions, shape)
+        if velocities is not None:
+            velocities = _check_frame("velocities", velocities, shape)
+        frame = self._n_frames
+        if self._clip_frames and frame % self._clip_frames == 0:
+            self._start_clip(frame)
+        layer = self._clip_layer if self._clip_layer is not None else self._stage.GetRootLayer()
+        with Sdf.ChangeBlock():
+            for attr, value in self._frame_values(positions, velocities):
+                layer.SetTimeSample(attr, frame, value)
+        self._n_frames += 1
+
+    def close(self) -> Path:
+        """Save the file atomically and return its path. Calling it again just returns the path.
+
+        Raises:
+            RuntimeError: The writer was aborted.
+        """
+        if self._stage is None:
+            if not self._saved:
+                raise RuntimeError("UsdWriter.close() after abort()")
+            return self.path
+        try:
+            self._stage.SetEndTimeCode(max(self._n_frames - 1, 0))
+            if self._clip_frames:
+                self._finish_clips()
+            self._stage.Save()
+            self._stage = None
+            if self.path.suffix == ".usdz":
+                if not UsdUtils.CreateNewUsdzPackage(
+                    Sdf.AssetPath(str(self._staging.path / self._layer_name)),
+                    str(self._staging.path / self.path.name),
+                ):
+                    raise RuntimeError(f"could not package {self.path}")
+                self._staging.commit(self.path.name)
+            else:
+                self._staging.commit(self._assets, self.path.name)
+        except BaseException:
+            self.abort()
+            raise
+        self._saved = True
+        return self.path
+
+    def abort(self) -> None:
+        """Discard everything written; any previous file at ``path`` stays as it was."""
+        self._stage = None
+        self._clip_layer = None
+        self._staging.discard()
+
+    def __enter__(self) -> UsdWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    # ------------------------------------------------------------------------- stage building
+
+    def _asset(self, *parts: str) -> tuple[Path, str]:
+        """Staging path and layer-relative asset path of a file under the assets folder."""
+        rel = "/".join(p for p in (self._assets, *parts) if p)
+        return self._staging.path / rel, f"./{rel}"
+
+    def _create_stage(self, textured: bool) -> Usd.Stage:
+        stage = Usd.Stage.CreateNew(str(self._staging.path / self._layer_name))
+        fps = 1.0 / self._frame_dt
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+        stage.SetTimeCodesPerSecond(fps)
+        stage.SetFramesPerSecond(fps)
+        stage.SetStartTimeCode(0)
+        stage.SetEndTimeCode(0)
+        root = UsdGeom.Xform.Define(stage, ROOT)
+        stage.SetDefaultPrim(root.GetPrim())
+        UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS))
+
+        if self._sequencing:
+            file = self._write_atlas()
+            materials = [self._define_material(stage, name, file, sequenced=True) for name in self._names]
+        elif textured:
+            used = {
+                k: self._define_material(
+                    stage, f"flame_texture_{k}", self._copy_texture(flame_texture_path(k)))
+                for k in sorted(set(self._textures.tolist()))
+            }
+            materials = [used[k] for k in self._textures.tolist()]
+        else:
+            cloth = self._define_material(stage, "cloth", self._copy_texture(cloth_texture_path()))
+            materials = [cloth] * len(self._names)
+
+        for name, offset, texture, material in zip(self._names, self._offsets, self._textures, materials):
+            self._define_flame(stage, name, offset, int(texture), material)
+        return stage
+
+    def _copy_texture(self, source: Path) -> str:
+        dest, asset = self._asset("textures", source.name)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(source, dest)
+        return asset
+
+    def _write_atlas(self) -> str:
+        import imageio.v3 as iio
+
+        images = [load_texture(k) for k in range(N_FLAME_TEXTURES)]
+        self._atlas = _Atlas(images[0].shape[1], images[0].shape[0])
+        dest, asset = self._asset("textures", "atlas.png")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        iio.imwrite(dest, _atlas(images))
+        return asset
+
+    def _define_material(
+        self, stage: Usd.Stage, name: str, file: str, sequenced: bool = False
+    ) -> UsdShade.Material:
+        path = ROOT.AppendChild(LOOKS).AppendChild(name)
+        material = UsdShade.Material.Define(stage, path)
+
+        reader = UsdShade.Shader.Define(stage, path.AppendChild("StReader"))
+        reader.CreateIdAttr("UsdPrimvarReader_float2")
+        reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
+        st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+
+        texture = UsdShade.Shader.Define(stage, path.AppendChild("Texture"))
+        texture.CreateIdAttr("UsdUVTexture")
+        texture.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(file))
+        texture.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB")
+        texture.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("clamp")
+        texture.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("clamp")
+        if sequenced:
+            transform = UsdShade.Shader.Define(stage, path.AppendChild("StTransform"))
+            transform.CreateIdAttr("UsdTransform2d")
+            transform.CreateInput("in", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+            transform.CreateInput("scale", Sdf.ValueTypeNames.Float2).Set(Gf.Vec2f(*self._atlas.scale))
+            transform.CreateInput("translation", _ANIMATED["translation"])  # selects the atlas cell
+            texture.CreateInput("scale", _ANIMATED["opacity"])  # (1, 1, 1, opacity)
+            st = transform.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+        texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+        rgb = texture.CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+        alpha = texture.CreateOutput("a", Sdf.ValueTypeNames.Float)
+
+        surface = UsdShade.Shader.Define(stage, path.AppendChild("Surface"))
+        surface.CreateIdAttr("UsdPreviewSurface")
+        surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(rgb)
+        surface.CreateInput("emissiveColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(rgb)
+        surface.CreateInput("opacity", Sdf.ValueTypeNames.Float).ConnectToSource(alpha)
+        surface.CreateInput("opacityThreshold", Sdf.ValueTypeNames.Float).Set(0.0)
+        material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+        return material
+
+    def _define_flame(
+        self, stage: Usd.Stage, name: str, offset: np.ndarray, texture: int, material: UsdShade.Material
+    ) -> None:
+        topo = self._topology
+        xform = UsdGeom.Xform.Define(stage, ROOT.AppendChild(name))
+        xform.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*offset.tolist()))
+
+        mesh = UsdGeom.Mesh.Define(stage, xform.GetPath().AppendChild("mesh"))
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * len(topo.faces)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(topo.faces.ravel().astype(np.int32)))
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        mesh.CreateDoubleSidedAttr(True)
+        primvars = UsdGeom.PrimvarsAPI(mesh)
+        primvars.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex).Set(
+            Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(topo.uvs, dtype=np.float32)))
+        index = primvars.CreatePrimvar("silkflame:texture", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant)
+        index.Set(texture)
+        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
+
+        animated = {
+            "points": mesh.CreatePointsAttr().GetPath(),
+            "extent": mesh.CreateExtentAttr().GetPath(),
+            "velocities": mesh.CreateVelocitiesAttr().GetPath(),
+        }
+        if self._sequencing:  # the flame's own material, see _define_material
+            look = material.GetPath()
+            animated["translation"] = look.AppendChild("StTransform").AppendProperty("inputs:translation")
+            animated["opacity"] = look.AppendChild("Texture").AppendProperty("inputs:scale")
+        self._animated.append(animated)
+
+    # ------------------------------------------------------------------------------ per frame
+
+    def _frame_values(self, positions: np.ndarray, velocities: np.ndarray | None):
+        """Yield (attribute path, value) for every sample of one frame."""
+        lo, hi = positions.min(axis=1), positions.max(axis=1)
+        if self._sequencing:
+            step = int(self._n_frames * self._frame_dt * SEQUENCE_RATE + 1e-9)
+            cells = (self._textures + step) % N_FLAME_TEXTURES
+            speed = self._mean_speed(positions, velocities)
+            opacity = 1.0 / (1.0 + speed / _reference_speed(self._topology))
+        for i, attrs in enumerate(self._animated):
+            yield attrs["points"], Vt.Vec3fArray.FromNumpy(positions[i])
+            yield attrs["extent"], Vt.Vec3fArray.FromNumpy(np.stack([lo[i], hi[i]]))
+            if velocities is not None:
+                yield attrs["velocities"], Vt.Vec3fArray.FromNumpy(velocities[i])
+            if self._sequencing:
+                yield attrs["translation"], Gf.Vec2f(*self._atlas.translation(int(cells[i])))
+                yield attrs["opacity"], Gf.Vec4f(1.0, 1.0, 1.0, float(opacity[i]))
+
+    def _mean_speed(self, positions: np.ndarray, velocities: np.ndarray | None) -> np.ndarray:
+        """``(n_flames,)`` mean point speed this frame, m/s (0 on a first frame without velocities)."""
+        previous, self._previous = self._previous, positions.copy()
+        if velocities is None:
+            if previous is None:
+                return np.zeros(len(positions))
+            velocities = (positions - previous) / self._frame_dt
+        return np.linalg.norm(velocities.astype(np.float64), axis=2).mean(axis=1)
+
+    # ---------------------------------------------------------------------------- value clips
+
+    def _new_clip_layer(self, path: Path) -> Sdf.Layer:
+        """A new layer at ``path`` declaring every time-sampled attribute, with no values."""
+        layer = Sdf.Layer.CreateNew(str(path))
+        layer.timeCodesPerSecond = layer.framesPerSecond = 1.0 / self._frame_dt
+        with Sdf.ChangeBlock():
+            for attrs in self._animated:
+                for key, attr in attrs.items():
+                    prim = Sdf.CreatePrimInLayer(layer, attr.GetPrimPath())
+                    Sdf.AttributeSpec(prim, attr.name, _ANIMATED[key])
+        return layer
+
+    def _start_clip(self, frame: int) -> None:
+        self._save_clip()
+        dest, _ = self._asset("clips", f"clip_{len(self._clip_starts):04d}.usdc")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        self._clip_layer = self._new_clip_layer(dest)
+        self._clip_starts.append(frame)
+
+    def _save_clip(self) -> None:
+        if self._clip_layer is not None:
+            self._clip_layer.Save()
+            self._clip_layer = None
+
+    def _finish_clips(self) -> None:
+        self._save_clip()
+        if not self._clip_starts:
+            return
+        manifest, manifest_asset = self._asset("clips", "manifest.usda")
+        self._new_clip_layer(manifest).Save()
+        clips = Usd.ClipsAPI(self._stage.GetPrimAtPath(ROOT))
+        clips.SetClipPrimPath(str(ROOT), CLIP_SET)
+        assets = [self._asset("clips", f"clip_{i:04d}.usdc")[1] for i in range(len(self._clip_starts))]
+        clips.SetClipAssetPaths([Sdf.AssetPath(a) for a in assets], CLIP_SET)
+        active = [Gf.Vec2d(start, i) for i, start in enumerate(self._clip_starts)]
+        clips.SetClipActive(Vt.Vec2dArray(active), CLIP_SET)
+        times = sorted({*self._clip_starts, self._n_frames - 1})
+        clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(t, t) for t in times]), CLIP_SET)
+        clips.SetClipManifestAssetPath(Sdf.AssetPath(manifest_asset), CLIP_SET)
+
+
+class _Atlas:
+    """Where each flame texture sits in the sequencing atlas, as a UsdTransform2d of st.
+
+    Cell ``k`` is column ``k % ATLAS_COLUMNS`` and row ``k // ATLAS_COLUMNS`` counted from the
+    top of the image. The transform maps st in [0, 1] onto the centres of the cell's edge texels,
+    so bilinear filtering never reads a neighbouring cell.
+    """
+
+    columns = ATLAS_COLUMNS
+    rows = -(-N_FLAME_TEXTURES // ATLAS_COLUMNS)
+
+    def __init__(self, width: int, height: int) -> None:
+        self.width, self.height = width, height  # one cell, pixels
+        self.scale = ((width - 1) / (width * self.columns), (height - 1) / (height * self.rows))
+
+    def translation(self, k: int) -> tuple[float, float]:
+        column, row_from_bottom = k % self.columns, self.rows - 1 - k // self.columns
+        return ((column * self.width + 0.5) / (self.width * self.columns),
+                (row_from_bottom * self.height + 0.5) / (self.height * self.rows))
+
+
+def _atlas(images: list[np.ndarray]) -> np.ndarray:
+    """Tile equal-sized ``(H, W, 4)`` images into the sequencing atlas (see :class:`_Atlas`)."""
+    h, w = images[0].shape[:2]
+    out = np.zeros((_Atlas.rows * h, _Atlas.columns * w, 4), dtype=np.uint8)
+    for k, image in enumerate(images):
+        row, column = divmod(k, _Atlas.columns)
+        out[row * h:(row + 1) * h, column * w:(column + 1) * w] = image
+    return out
+
+
+def _reference_speed(topology: Topology) -> float:
+    """Sequencing: the mean point speed, m/s, that halves a flame's opacity (rest height / 1 s)."""
+    return float(np.ptp(topology.rest_points[:, 1]))
+
+
+# ------------------------------------------------------------------------------- validation
+
+
+def _check_path(path: str | os.PathLike) -> Path:
+    path = Path(path)
+    if path.suffix not in SUFFIXES:
+        raise ParamError(
+            f"USD path {str(path)!r}: suffix {path.suffix!r} is not one of {', '.join(SUFFIXES)}")
+    if path.is_dir():
+        raise ParamError(f"USD path {str(path)!r} is a directory: must be a file name")
+    return path
+
+
+def _check_offsets(offsets: np.ndarray) -> np.ndarray:
+    arr = np.asarray(offsets, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0 or not np.isfinite(arr).all():
+        raise ParamError(f"offsets has shape {arr.shape}: must be finite, shape (n_flames >= 1, 3)")
+    return arr
+
+
+def _check_textures(textures: np.ndarray, n: int) -> np.ndarray:
+    arr = np.asarray(textures)
+    if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer) \
+            or arr.min() < 0 or arr.max() >= N_FLAME_TEXTURES:
+        raise ParamError(f"textures: must be {n} integers in 0..{N_FLAME_TEXTURES - 1}, one per flame")
+    return arr.astype(np.int64)
+
+
+def _check_names(names: list[str] | None, n: int) -> list[str]:
+    if names is None:
+        return [f"flame_{i:04d}" for i in range(n)]
+    names = list(names)
+    bad = [x for x in names if not isinstance(x, str) or not Sdf.Path.IsValidIdentifier(x) or x == LOOKS]
+    if len(names) != n or bad or len(set(names)) != n:
+        raise ParamError(
+            f"names: must be {n} distinct USD identifiers (letters, digits, _; not starting with a digit; "
+            f"not {LOOKS!r}){f', got {bad[0]!r}' if bad else ''}"
+        )
+    return names
+
+
+def _check_frame_dt(frame_dt: float) -> float:
+    try:
+        dt = float(frame_dt)
+    except (TypeError, ValueError):
+        dt = float("nan")
+    if not 0.0 < dt < float("inf"):
+        raise ParamError(f"frame_dt = {frame_dt!r}: must be a finite number of seconds > 0")
+    return dt
+
+
+def _check_clip_frames(clip_frames: int | None) -> int | None:
+    if clip_frames is None:
+        return None
+    if isinstance(clip_frames, bool) or not isinstance(clip_frames, (int, np.integer)) or clip_frames < 1:
+        raise ParamError(f"clip_frames = {clip_frames!r}: must be None or an integer >= 1")
+    return int(clip_frames)
+
+
+def _check_frame(name: str, value: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    arr = np.asarray(value)
+    if arr.shape != shape:
+        raise ParamError(f"{name} has shape {arr.shape}: must be {shape} (n_flames, n_points, 3)")
+    return np.ascontiguousarray(arr, dtype=np.float32)

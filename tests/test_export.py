@@ -1,0 +1,46 @@
+"""Simulating into files: what lands on disk equals what was simulated, or nothing lands."""
+
+import numpy as np
+import pytest
+
+from silkflame_warp import Scene, Simulator
+from silkflame_warp.export import simulate
+
+
+@pytest.mark.parametrize("suffix", [".usda", ".usdz"])
+def test_usd_holds_the_simulated_frames(tmp_path, device, suffix):
+    from pxr import Usd, UsdGeom
+
+    scene = Scene.load("variety")
+    stats = simulate(Simulator(scene, device=device), 40, out=tmp_path / f"v{suffix}")
+    assert stats.frames == 40 and stats.sim_seconds > 0 and stats.path == tmp_path / f"v{suffix}"
+    stage = Usd.Stage.Open(str(stats.path))
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == 16 and stage.GetEndTimeCode() == 40
+    replay = Simulator(scene, device="cpu")
+    for frame in (0, 1, 17, 40):
+        replay.step(frame - replay.frame)
+        expected = replay.positions(local=True)
+        for i, mesh in enumerate(meshes):
+            points = np.array(mesh.GetPointsAttr().Get(frame))
+            np.testing.assert_allclose(points, expected[i], rtol=0, atol=1e-5)
+    world = UsdGeom.XformCache(Usd.TimeCode(40))
+    for i, mesh in enumerate(meshes):
+        translate = np.array(world.GetLocalToWorldTransform(mesh.GetPrim()).ExtractTranslation())
+        np.testing.assert_array_equal(translate, scene.offsets[i])
+        assert mesh.GetPrim().GetAttribute("primvars:silkflame:texture").Get() == scene.textures[i]
+
+
+@pytest.mark.parametrize("suffix", [".usdc", ".npz"])
+def test_interrupted_run_leaves_nothing(tmp_path, suffix):
+    out = tmp_path / f"flames{suffix}"
+    out.write_bytes(b"previous")
+
+    def interrupt(done, total):
+        if done == 10:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(Simulator(Scene.grid(4), device="cpu"), 30, out=out, progress=interrupt)
+    assert out.read_bytes() == b"previous"
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]

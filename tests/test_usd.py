@@ -1,0 +1,323 @@
+"""UsdWriter: what is read back through pxr equals what was written."""
+
+from __future__ import annotations
+
+import zipfile
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+pxr = pytest.importorskip("pxr")
+from pxr import Ar, Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
+
+from silkflame_warp.params import Cloth, ParamError  # noqa: E402
+from silkflame_warp.textures import cloth_texture_path, load_texture  # noqa: E402
+from silkflame_warp.topology import Topology  # noqa: E402
+from silkflame_warp.usd import UsdWriter  # noqa: E402
+
+TOPO = Topology.build(Cloth(width=4, height=5, spacing=0.5))
+OFFSETS = np.array([[0.0, 0.0, 0.0], [1.25, 0.5, -2.0], [100000.125, 0.0, 3.0]])
+TEXTURES = np.array([3, 1, 3])
+DT = 1.0 / 24.0
+SUFFIXES = [".usda", ".usdc", ".usdz"]
+
+
+def positions(frame: int) -> np.ndarray:
+    """Distinct per flame and per frame: rest points plus a known displacement."""
+    p = np.arange(TOPO.n_points)
+    wave = np.stack([np.sin(p + frame), np.cos(0.5 * p * frame), p / TOPO.n_points], axis=1)
+    scale = 0.01 * (frame + 1) * (np.arange(len(OFFSETS)) + 1)
+    return (TOPO.rest_points + scale[:, None, None] * wave).astype(np.float32)
+
+
+def write(path, frames=4, **kwargs):
+    kwargs.setdefault("textures", TEXTURES)
+    with UsdWriter(path, TOPO, OFFSETS, frame_dt=DT, **kwargs) as writer:
+        for f in range(frames):
+            writer.write(positions(f))
+    return writer.path
+
+
+def mesh(stage, i, name=None):
+    return UsdGeom.Mesh(stage.GetPrimAtPath(f"/Flames/{name or f'flame_{i:04d}'}/mesh"))
+
+
+def source(shader_input):
+    """(shader prim name, shader id, output name) feeding a UsdShade input."""
+    src, output, _ = shader_input.GetConnectedSource()
+    return src.GetPrim().GetName(), UsdShade.Shader(src.GetPrim()).GetIdAttr().Get(), output
+
+
+def read_asset(asset: Sdf.AssetPath) -> np.ndarray:
+    assert asset.resolvedPath, f"{asset.path} does not resolve"
+    data = Ar.GetResolver().OpenAsset(Ar.ResolvedPath(asset.resolvedPath)).GetBuffer()
+    return iio.imread(bytes(data), extension=".png")
+
+
+@pytest.mark.parametrize("suffix", [*SUFFIXES, ".usd"])
+def test_geometry_and_metadata_round_trip(tmp_path, suffix):
+    path = write(tmp_path / f"flames{suffix}", frames=5)
+    stage = Usd.Stage.Open(str(path))
+
+    assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/Flames")
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetTimeCodesPerSecond() == pytest.approx(24.0)
+    assert stage.GetFramesPerSecond() == pytest.approx(24.0)
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0.0, 4.0)
+
+    for i, offset in enumerate(OFFSETS):
+        xform = UsdGeom.Xformable(stage.GetPrimAtPath(f"/Flames/flame_{i:04d}"))
+        (op,) = xform.GetOrderedXformOps()
+        assert op.GetOpType() == UsdGeom.XformOp.TypeTranslate
+        assert op.GetPrecision() == UsdGeom.XformOp.PrecisionDouble
+        assert tuple(op.Get()) == tuple(offset)  # exact, including 100000.125
+
+        m = mesh(stage, i)
+        assert list(m.GetFaceVertexCountsAttr().Get()) == [4] * len(TOPO.faces)
+        assert np.array_equal(m.GetFaceVertexIndicesAttr().Get(), TOPO.faces.ravel())
+        assert m.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.none
+        assert m.GetDoubleSidedAttr().Get() is True
+        st = UsdGeom.PrimvarsAPI(m).GetPrimvar("st")
+        assert st.GetTypeName() == Sdf.ValueTypeNames.TexCoord2fArray
+        assert st.GetInterpolation() == UsdGeom.Tokens.vertex
+        assert np.array_equal(st.Get(), TOPO.uvs)
+        tex = UsdGeom.PrimvarsAPI(m).GetPrimvar("silkflame:texture")
+        assert tex.GetInterpolation() == UsdGeom.Tokens.constant and tex.Get() == TEXTURES[i]
+
+        assert m.GetPointsAttr().GetTimeSamples() == [0.0, 1.0, 2.0, 3.0, 4.0]
+        for f in (0, 2, 4):
+            expected = positions(f)[i]
+            assert np.array_equal(np.asarray(m.GetPointsAttr().Get(f)), expected)
+            extent = np.asarray(m.GetExtentAttr().Get(f))
+            assert np.array_equal(extent, np.stack([expected.min(axis=0), expected.max(axis=0)]))
+        assert not m.GetVelocitiesAttr().HasValue()  # none were given
+
+
+def test_velocities_are_written(tmp_path):
+    velocities = np.random.default_rng(1).normal(size=positions(0).shape).astype(np.float32)
+    with UsdWriter(tmp_path / "v.usdc", TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT) as writer:
+        writer.write(positions(0), velocities)
+        writer.write(positions(1), 2 * velocities)
+    stage = Usd.Stage.Open(str(tmp_path / "v.usdc"))
+    assert np.array_equal(mesh(stage, 1).GetVelocitiesAttr().Get(1), 2 * velocities[1])
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_material_network(tmp_path, suffix):
+    path = write(tmp_path / f"flames{suffix}", frames=1)
+    stage = Usd.Stage.Open(str(path))
+    looks = stage.GetPrimAtPath("/Flames/Looks")
+    assert sorted(p.GetName() for p in looks.GetChildren()) == ["flame_texture_1", "flame_texture_3"]
+
+    for i, texture_index in enumerate(TEXTURES):
+        prim = mesh(stage, i).GetPrim()
+        assert prim.HasAPI(UsdShade.MaterialBindingAPI)
+        material = UsdShade.MaterialBindingAPI(prim).ComputeBoundMaterial()[0]
+        assert material.GetPath() == Sdf.Path(f"/Flames/Looks/flame_texture_{texture_index}")
+
+        surface = material.ComputeSurfaceSource()[0]
+        assert surface.GetIdAttr().Get() == "UsdPreviewSurface"
+        assert source(surface.GetInput("diffuseColor")) == ("Texture", "UsdUVTexture", "rgb")
+        assert source(surface.GetInput("emissiveColor")) == ("Texture", "UsdUVTexture", "rgb")
+        assert source(surface.GetInput("opacity")) == ("Texture", "UsdUVTexture", "a")
+        assert surface.GetInput("opacityThreshold").Get() == 0.0
+
+        texture = UsdShade.Shader(material.GetPrim().GetChild("Texture"))
+        assert source(texture.GetInput("st")) == ("StReader", "UsdPrimvarReader_float2", "result")
+        reader = UsdShade.Shader(material.GetPrim().GetChild("StReader"))
+        assert reader.GetInput("varname").Get() == "st"
+        assert texture.GetInput("wrapS").Get() == texture.GetInput("wrapT").Get() == "clamp"
+        assert texture.GetInput("sourceColorSpace").Get() == "sRGB"
+        asset = texture.GetInput("file").Get()
+        assert asset.path.startswith("./") and asset.path.endswith(f"textures/flame_{texture_index}.png")
+        assert np.array_equal(read_asset(asset), load_texture(int(texture_index)))
+
+    if suffix == ".usdz":
+        names = zipfile.ZipFile(path).namelist()
+        assert names[0] == "flames.usdc"
+        assert {"textures/flame_1.png", "textures/flame_3.png"} <= set(names)
+        assert list(tmp_path.iterdir()) == [path]  # nothing beside the package
+    else:
+        assert sorted(p.name for p in tmp_path.iterdir()) == [path.name, f"{path.name}.assets"]
+
+
+def test_texture_off_binds_the_cloth(tmp_path):
+    stage = Usd.Stage.Open(str(write(tmp_path / "cloth.usda", frames=1, textured=False)))
+    assert [p.GetName() for p in stage.GetPrimAtPath("/Flames/Looks").GetChildren()] == ["cloth"]
+    for i in range(len(OFFSETS)):
+        material = UsdShade.MaterialBindingAPI(mesh(stage, i).GetPrim()).ComputeBoundMaterial()[0]
+        assert material.GetPath() == Sdf.Path("/Flames/Looks/cloth")
+    file = stage.GetPrimAtPath("/Flames/Looks/cloth/Texture").GetAttribute("inputs:file").Get()
+    assert np.array_equal(read_asset(file), load_texture(cloth_texture_path()))
+
+
+def test_custom_names(tmp_path):
+    names = ["left", "middle", "right"]
+    stage = Usd.Stage.Open(str(write(tmp_path / "n.usda", frames=1, names=names)))
+    assert np.array_equal(mesh(stage, 0, "right").GetPointsAttr().Get(0), positions(0)[2])
+    for bad in (["a", "a", "b"], ["a", "b"], ["a", "1b", "c"], ["a", "b", "Looks"]):
+        with pytest.raises(ParamError, match="names"):
+            UsdWriter(tmp_path / "bad.usda", TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT, names=bad)
+
+
+def validation_problems(path):
+    """Every registered UsdValidation validator on the stage: (errors, warnings) as strings."""
+    context = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+    found = context.Validate(Usd.Stage.Open(str(path)))
+    kinds = UsdValidation.ValidationErrorType
+    errors = [e.GetErrorAsString() for e in found if e.GetType() == kinds.Error]
+    warnings = [e.GetErrorAsString() for e in found if e.GetType() == kinds.Warn]
+    return errors, warnings
+
+
+def test_validators_catch_a_bad_stage(tmp_path):
+    bare = tmp_path / "bare.usda"
+    Usd.Stage.CreateNew(str(bare)).Save()
+    assert validation_problems(bare)[0]  # no defaultPrim, upAxis, metersPerUnit
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+@pytest.mark.parametrize("options", [{}, {"textured": False}, {"sequencing": True, "clip_frames": 2}])
+def test_usd_validation_passes(tmp_path, suffix, options):
+    errors, _warnings = validation_problems(write(tmp_path / f"flames{suffix}", frames=3, **options))
+    assert errors == []  # warnings are allowed (none are raised by usd-core 26.11)
+
+
+def snapshot(folder):
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("suffix", [".usda", ".usdz"])
+def test_failure_leaves_previous_file_untouched(tmp_path, suffix):
+    path = tmp_path / f"flames{suffix}"
+    write(path, frames=2)
+    before = snapshot(tmp_path)
+
+    with pytest.raises(KeyError):
+        with UsdWriter(path, TOPO, OFFSETS, textures=np.array([0, 0, 0]), frame_dt=DT) as writer:
+            writer.write(positions(5))
+            raise KeyError("simulation failed")
+    assert snapshot(tmp_path) == before
+
+    writer = UsdWriter(path, TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT)
+    writer.write(positions(7))
+    writer.abort()
+    assert snapshot(tmp_path) == before
+    with pytest.raises(RuntimeError):
+        writer.close()
+
+    fresh = tmp_path / f"new{suffix}"
+    with pytest.raises(KeyError):
+        with UsdWriter(fresh, TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT):
+            raise KeyError("before any frame")
+    assert snapshot(tmp_path) == before  # no file, no assets, no staging folder
+
+
+def test_overwrite_replaces_file_and_assets(tmp_path):
+    path = tmp_path / "flames.usda"
+    write(path, frames=2, clip_frames=1)
+    write(path, frames=1, textures=np.array([5, 5, 5]))
+    stage = Usd.Stage.Open(str(path))
+    assert np.array_equal(mesh(stage, 0).GetPointsAttr().Get(0), positions(0)[0])
+    assert stage.GetEndTimeCode() == 0.0
+    assets = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if p.is_file())
+    assert assets == ["flames.usda", "flames.usda.assets/textures/flame_5.png"]  # old clips gone
+
+
+def test_bad_arguments(tmp_path):
+    kwargs = dict(textures=TEXTURES, frame_dt=DT)
+    with pytest.raises(ParamError, match=r"'\.abc'.*\.usda, \.usdc, \.usd, \.usdz"):
+        UsdWriter(tmp_path / "flames.abc", TOPO, OFFSETS, **kwargs)
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(ParamError, match="cannot write") as info:
+        UsdWriter(blocker / "flames.usda", TOPO, OFFSETS, **kwargs)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ParamError, match="textures"):
+        UsdWriter(tmp_path / "f.usda", TOPO, OFFSETS, textures=np.array([0, 8, 1]), frame_dt=DT)
+    with pytest.raises(ParamError, match="frame_dt"):
+        UsdWriter(tmp_path / "f.usda", TOPO, OFFSETS, textures=TEXTURES, frame_dt=0.0)
+    with pytest.raises(ParamError, match="sequencing"):
+        UsdWriter(tmp_path / "f.usda", TOPO, OFFSETS, sequencing=True, textured=False, **kwargs)
+    with UsdWriter(tmp_path / "f.usda", TOPO, OFFSETS, **kwargs) as writer:
+        with pytest.raises(ParamError, match="positions"):
+            writer.write(positions(0)[:2])
+        writer.write(positions(0))
+    assert list(tmp_path.glob(".*")) == []  # every staging folder is gone
+
+
+@pytest.mark.parametrize("suffix", [".usdc", ".usdz"])
+def test_value_clips_read_back_across_boundaries(tmp_path, suffix):
+    path = write(tmp_path / f"clipped{suffix}", frames=7, clip_frames=3)
+    stage = Usd.Stage.Open(str(path))
+    clips = Usd.ClipsAPI(stage.GetPrimAtPath("/Flames")).GetClips()["silkflame"]
+    assert [p.path.rsplit("/", 1)[1] for p in clips["assetPaths"]] == [
+        "clip_0000.usdc", "clip_0001.usdc", "clip_0002.usdc"]
+    assert [tuple(a) for a in clips["active"]] == [(0, 0), (3, 1), (6, 2)]
+    assert clips["primPath"] == "/Flames" and clips["manifestAssetPath"].path.endswith("manifest.usda")
+
+    root_points = stage.GetRootLayer().GetAttributeAtPath("/Flames/flame_0001/mesh.points")
+    assert root_points is not None and not root_points.HasInfo("timeSamples")  # samples live in clips
+    for i in range(len(OFFSETS)):
+        m = mesh(stage, i)
+        assert m.GetPointsAttr().GetTimeSamples() == [float(f) for f in range(7)]
+        for f in range(7):
+            expected = positions(f)[i]
+            assert np.array_equal(np.asarray(m.GetPointsAttr().Get(f)), expected)
+            assert np.array_equal(np.asarray(m.GetExtentAttr().Get(f))[1], expected.max(axis=0))
+    assert stage.GetEndTimeCode() == 6.0
+
+
+def test_sequencing_follows_the_rule(tmp_path):
+    dt = 0.05  # SEQUENCE_RATE * dt = 0.5: the atlas cell moves on every second frame
+    rest = np.broadcast_to(TOPO.rest_points, positions(0).shape).astype(np.float32)
+    moves = [0.0, 0.5, 0.5, 0.52, 0.52]  # y shift per frame: frame 1 fast, 2 at rest, 3 slow
+    path = tmp_path / "seq.usda"
+    with UsdWriter(path, TOPO, OFFSETS, textures=TEXTURES, frame_dt=dt, sequencing=True) as writer:
+        for shift in moves:
+            writer.write(rest + np.float32([0.0, shift, 0.0]))
+    stage = Usd.Stage.Open(str(path))
+    height = TOPO.rest_points[:, 1].max() - TOPO.rest_points[:, 1].min()
+    for i, name in enumerate(f"flame_{i:04d}" for i in range(len(OFFSETS))):
+        material = UsdShade.MaterialBindingAPI(mesh(stage, i).GetPrim()).ComputeBoundMaterial()[0]
+        assert material.GetPath() == Sdf.Path(f"/Flames/Looks/{name}")
+        texture = UsdShade.Shader(material.GetPrim().GetChild("Texture"))
+        transform = UsdShade.Shader(material.GetPrim().GetChild("StTransform"))
+        assert transform.GetIdAttr().Get() == "UsdTransform2d"
+        assert source(texture.GetInput("st")) == ("StTransform", "UsdTransform2d", "result")
+        assert source(transform.GetInput("in")) == ("StReader", "UsdPrimvarReader_float2", "result")
+        atlas = read_asset(texture.GetInput("file").Get())
+        h, w = atlas.shape[0] // 2, atlas.shape[1] // 4
+        scale = np.array(transform.GetInput("scale").Get())
+
+        opacity = [texture.GetInput("scale").Get(f)[3] for f in range(len(moves))]
+        speeds = [0.0] + [abs(b - a) / dt for a, b in zip(moves, moves[1:])]
+        assert opacity == pytest.approx([1.0 / (1.0 + s / height) for s in speeds], rel=1e-5)
+        assert opacity[1] < opacity[3] < opacity[2] == opacity[0] == 1.0
+
+        for f in range(len(moves)):
+            cell = (TEXTURES[i] + f // 2) % 8
+            row, column = divmod(cell, 4)
+            translation = np.array(transform.GetInput("translation").Get(f))
+            # st (0, 0) and (1, 1) land on the centres of the cell's bottom-left and top-right texels
+            lo, hi = translation, translation + scale
+            assert lo == pytest.approx([(column * w + 0.5) / (4 * w), ((1 - row) * h + 0.5) / (2 * h)])
+            assert hi == pytest.approx([((column + 1) * w - 0.5) / (4 * w), ((2 - row) * h - 0.5) / (2 * h)])
+            tile = atlas[row * h:(row + 1) * h, column * w:(column + 1) * w]
+            assert np.array_equal(tile, load_texture(int(cell)))
+
+
+def test_sequencing_uses_given_velocities(tmp_path):
+    path = tmp_path / "seqv.usdc"
+    speed = np.array([0.0, 1.0, 10.0], dtype=np.float32)  # per flame, m/s
+    velocities = np.zeros(positions(0).shape, np.float32)
+    velocities[..., 0] = speed[:, None]
+    with UsdWriter(path, TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT, sequencing=True) as writer:
+        writer.write(positions(0), velocities)
+    stage = Usd.Stage.Open(str(path))
+    height = float(np.ptp(TOPO.rest_points[:, 1]))
+    got = [stage.GetPrimAtPath(f"/Flames/Looks/flame_{i:04d}/Texture").GetAttribute("inputs:scale").Get(0)[3]
+           for i in range(3)]
+    assert got == pytest.approx(1.0 / (1.0 + speed / height), rel=1e-6)
