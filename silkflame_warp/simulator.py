@@ -46,6 +46,12 @@ def resolve_device(device: str | wp.context.Device | None = None) -> wp.context.
     raise ParamError(f"device {str(device)!r} is not available; available devices: {names}")
 
 
+def _host_copy(array: wp.array) -> np.ndarray:
+    """A NumPy copy of ``array`` (on the CPU device, ``numpy()`` is a view of live memory)."""
+    host = array.numpy()
+    return host.copy() if array.device.is_cpu else host
+
+
 class Simulator:
     """Simulates every flame of a scene together on one device.
 
@@ -134,14 +140,13 @@ class Simulator:
             local: Return positions in each flame's local frame (exact float32 simulation values)
                 instead of world space (local plus the flame's offset).
         """
-        x = self.state.x.numpy()
         if local:
-            return x
-        return (x + self.model.offsets[:, None, :]).astype(np.float32)
+            return _host_copy(self.state.x)
+        return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
-        return self.state.v.numpy()
+        return _host_copy(self.state.v)
 
     def _simulate_frame(self) -> None:
         model, state = self.model, self.state

@@ -364,7 +364,8 @@ class UsdWriter:
 
     def _frame_values(self, positions: np.ndarray, velocities: np.ndarray | None):
         """Yield (attribute path, value) for every sample of one frame."""
-        lo, hi = positions.min(axis=1), positions.max(axis=1)
+        by_axis = np.ascontiguousarray(positions.transpose(0, 2, 1))  # (n, 3, n_points): fast to reduce
+        extents = np.stack([by_axis.min(axis=2), by_axis.max(axis=2)], axis=1)  # (n, 2, 3)
         if self._sequencing:
             step = int(self._n_frames * self._frame_dt * SEQUENCE_RATE + 1e-9)
             cells = (self._textures + step) % N_FLAME_TEXTURES
@@ -372,7 +373,7 @@ class UsdWriter:
             opacity = 1.0 / (1.0 + speed / _reference_speed(self._topology))
         for i, attrs in enumerate(self._animated):
             yield attrs["points"], Vt.Vec3fArray.FromNumpy(positions[i])
-            yield attrs["extent"], Vt.Vec3fArray.FromNumpy(np.stack([lo[i], hi[i]]))
+            yield attrs["extent"], Vt.Vec3fArray.FromNumpy(extents[i])
             if velocities is not None:
                 yield attrs["velocities"], Vt.Vec3fArray.FromNumpy(velocities[i])
             if self._sequencing:

@@ -247,3 +247,12 @@ def test_cuda_graph_replays_the_same_frames():
         cpu.step(40)
         np.testing.assert_allclose(gpu.positions(), cpu.positions(), rtol=1e-4, atol=1e-3)
     assert gpu._graph is not None
+
+
+def test_returned_arrays_are_snapshots(device):
+    sim = Simulator(Scene.grid(1), device=device)
+    x, v, world = sim.positions(local=True), sim.velocities(), sim.positions()
+    sim.step(20)
+    np.testing.assert_array_equal(x, sim.model.topology.rest_points[None])
+    np.testing.assert_array_equal(v, 0.0)
+    np.testing.assert_array_equal(world, sim.model.topology.rest_points[None])
