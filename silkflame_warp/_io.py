@@ -9,7 +9,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["StagingDir", "atomic_path"]
+__all__ = ["FrameWriter", "StagingDir", "atomic_path"]
 
 
 @contextlib.contextmanager
@@ -69,3 +69,33 @@ class StagingDir:
     def discard(self) -> None:
         """Remove the staging directory and everything in it."""
         shutil.rmtree(self.path, ignore_errors=True)
+
+
+class FrameWriter:
+    """Base of the writers that stream simulated frames into a file.
+
+    Subclasses implement :meth:`write`, :meth:`close` (save atomically, return the path) and
+    :meth:`abort` (discard, leaving any previous file untouched). As a context manager, leaving
+    the block normally closes the writer and an exception aborts it.
+    """
+
+    def write(self, positions, velocities=None) -> None:
+        """Append one frame of local positions (and optionally velocities), ``(n_flames, n_points, 3)``."""
+        raise NotImplementedError
+
+    def close(self) -> Path:
+        """Finish the file, move it into place and return its path."""
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        """Discard everything written."""
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

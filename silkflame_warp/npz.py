@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import atomic_path
+from ._io import FrameWriter, atomic_path
 from .params import ParamError
 from .topology import Topology
 
 __all__ = ["NpzWriter"]
 
 
-class NpzWriter:
+class NpzWriter(FrameWriter):
     """Streams frames into a ``.npz`` file without holding past frames in memory.
 
     The archive appears at ``path`` only when :meth:`close` succeeds; until then it is written to
@@ -85,14 +85,6 @@ class NpzWriter:
         self._zip.close()
         self._atomic.__exit__(RuntimeError, RuntimeError("aborted"), None)
 
-    def __enter__(self) -> NpzWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

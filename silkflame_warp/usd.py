@@ -72,7 +72,7 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("writing USD needs the USD Python bindings: pip install usd-core") from exc
 
-from ._io import StagingDir
+from ._io import FrameWriter, StagingDir
 from .params import ParamError
 from .textures import N_FLAME_TEXTURES, cloth_texture_path, flame_texture_path, load_texture
 from .topology import Topology
@@ -98,7 +98,7 @@ _ANIMATED = {  # the time-sampled attributes of one flame and their types
 }
 
 
-class UsdWriter:
+class UsdWriter(FrameWriter):
     """Streams the frames of a batch of flames into a USD file.
 
     Use as a context manager: leaving the block normally closes (saves) the file, an exception
@@ -229,14 +229,6 @@ class UsdWriter:
         self._clip_layer = None
         self._staging.discard()
 
-    def __enter__(self) -> UsdWriter:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
     # ------------------------------------------------------------------------- stage building
 
