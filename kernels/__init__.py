@@ -5,13 +5,35 @@ Kernels are pure functions of their arguments, inputs first and outputs last. La
 """
 
 from .integrate import advance_clock, integrate_points, launch_advance_clock, launch_integrate_points
+from .raster import (
+    draw_lines,
+    launch_draw_lines,
+    launch_project_points,
+    launch_rasterize_triangles,
+    launch_resolve_blended,
+    launch_resolve_colour,
+    project_points,
+    rasterize_triangles,
+    resolve_blended,
+    resolve_colour,
+)
 from .springs import eval_spring_forces, launch_eval_spring_forces
 
 __all__ = [
     "advance_clock",
+    "draw_lines",
     "eval_spring_forces",
     "integrate_points",
     "launch_advance_clock",
+    "launch_draw_lines",
     "launch_eval_spring_forces",
     "launch_integrate_points",
+    "launch_project_points",
+    "launch_rasterize_triangles",
+    "launch_resolve_blended",
+    "launch_resolve_colour",
+    "project_points",
+    "rasterize_triangles",
+    "resolve_blended",
+    "resolve_colour",
 ]

@@ -50,6 +50,52 @@ def _cmd_run(args: argparse.Namespace) -> None:
     print(line)
 
 
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ParamError(f"--size {text!r}: must be WIDTHxHEIGHT, e.g. 640x360") from None
+    if not (1 <= width <= 16384 and 1 <= height <= 16384):
+        raise ParamError(f"--size {text!r}: width and height must be 1..16384 pixels")
+    return width, height
+
+
+def _cmd_render(args: argparse.Namespace) -> None:
+    from .render import Camera, Renderer, check_image_path, write_images
+    from .scene import Scene
+    from .simulator import Simulator
+
+    out = check_image_path(args.out)
+    animated = out.suffix.lower() != ".png"
+    width, height = _parse_size(args.size)
+    camera = Camera.parse(args.camera) if args.camera else None
+    scene = Scene.load(args.scene)
+    frames = scene.frames if args.frames is None else args.frames
+    if frames < (1 if animated else 0):
+        raise ParamError(f"frames = {frames}: must be an integer >= {1 if animated else 0}")
+    every = args.every if args.every is not None else max(1, round(1.0 / (30.0 * scene.frame_dt)))
+    if every < 1:
+        raise ParamError(f"--every {every}: must be an integer >= 1")
+    fps = args.fps if args.fps is not None else 1.0 / (scene.frame_dt * every)
+    if not 0.0 < fps < float("inf"):
+        raise ParamError(f"--fps {fps!r}: must be a finite number > 0")
+    mode = "wireframe" if args.wireframe else "cloth" if args.no_texture else None
+    sim = Simulator(scene, device=args.device)
+    renderer = Renderer(sim, width, height, camera=camera, mode=mode, glow=args.glow)
+    progress = ProgressBar(f"{scene.name}")
+    images = [renderer.render()] if animated else []
+    for frame in range(1, frames + 1):
+        sim.step(1)
+        if animated and frame % every == 0:
+            images.append(renderer.render())
+        progress(frame, frames)
+    if not animated:
+        images.append(renderer.render())
+    path = write_images(out, images, fps=fps)
+    what = f"{len(images)} images at {fps:g} images/s" if animated else f"frame {frames}"
+    print(f"wrote {path}: {width}x{height}, {renderer.mode}, {what} on {sim.device.alias}")
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -69,6 +115,27 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--clip-frames", type=int, metavar="N",
                      help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
     run.set_defaults(func=_cmd_run)
+
+    render = commands.add_parser(
+        "render", help="draw a scene's flames to a PNG picture, a GIF or an MP4",
+        description="Simulate a scene and draw it headless: .png draws the last frame, .gif and .mp4 every "
+                    "K-th frame from the first.")
+    render.add_argument("scene", help="scene .toml file, or the name of a packaged scene (e.g. torch)")
+    render.add_argument("-o", "--out", required=True, help="output file: .png, .gif or .mp4 (needs imageio-ffmpeg)")
+    render.add_argument("--frames", type=int, help="frames to simulate (default: the scene's frames)")
+    render.add_argument("--size", default="640x360", metavar="WxH", help="image size in pixels (default 640x360)")
+    look = render.add_mutually_exclusive_group()
+    look.add_argument("--wireframe", action="store_true", help="draw the cloth's edges only")
+    look.add_argument("--no-texture", action="store_true", help="draw the opaque cloth texture instead of flames")
+    render.add_argument("--glow", action="store_true", help="add the flames' colour on top (additive glow)")
+    render.add_argument("--camera", metavar="PX,PY,PZ:TX,TY,TZ[:FOV]",
+                        help="camera position, target and vertical field of view in degrees "
+                             "(default: frame all flames)")
+    render.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
+    render.add_argument("--every", type=int, metavar="K",
+                        help="animations: draw every K-th frame (default: about 30 images per simulated second)")
+    render.add_argument("--fps", type=float, help="animations: images per second (default: real time)")
+    render.set_defaults(func=_cmd_render)
     return parser
 
 

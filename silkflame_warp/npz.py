@@ -86,7 +86,6 @@ class NpzWriter(FrameWriter):
         self._atomic.__exit__(RuntimeError, RuntimeError("aborted"), None)
 
 
-
 def _npy_bytes(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, np.ascontiguousarray(array))

@@ -44,3 +44,12 @@ def test_interrupted_run_leaves_nothing(tmp_path, suffix):
         simulate(Simulator(Scene.grid(4), device="cpu"), 30, out=out, progress=interrupt)
     assert out.read_bytes() == b"previous"
     assert [p.name for p in tmp_path.iterdir()] == [out.name]
+
+
+def test_outputs_get_ordinary_permissions(tmp_path):
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    out = simulate(Simulator(Scene.grid(1), device="cpu"), 3, out=tmp_path / "f.npz").path
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask

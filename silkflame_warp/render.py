@@ -1,0 +1,466 @@
+"""Headless preview pictures of flames: a Warp rasteriser that runs where the simulation runs.
+
+A :class:`Renderer` draws every flame of a simulation with a perspective :class:`Camera`, in one
+of three modes (the original program's draw controls):
+
+* ``"textured"``: each flame's texture, alpha blended over a dark background, optionally with an
+  additive glow (the premultiplied colour of every layer added on top, so overlaps brighten).
+* ``"wireframe"``: the edges of the cloth's quads (not the triangle diagonals) as 1-pixel lines,
+  all visible, interiors empty.
+* ``"cloth"``: the opaque cloth checker texture, with a depth buffer.
+
+Positions are read straight from the simulator's device array (``sim.state.x``) and every step
+runs as Warp kernels on the model's device (see :mod:`silkflame_warp.kernels.raster`); only the
+finished image is copied to the host. All device buffers are allocated once, in the constructor.
+
+Transparency is order independent: weighted blended OIT (McGuire & Bavoil 2013). Nothing is
+sorted, and the result does not depend on the order of the flames or triangles. How much of the
+background shows through a pixel is exact for any number of layers; where transparent layers
+overlap, their colours mix as an average weighted by alpha and by ``(d / z)^4`` (``d`` the
+camera's distance to its target), so nearer layers dominate. That is good enough here because
+flames are emissive, similarly coloured, soft-edged cards: the visible error of a weighted mix
+versus a strict back-to-front "over" is a slight hue shift where flames cross, and the method
+needs neither per-pixel lists nor a sort of self-intersecting, folding cloth. ``"cloth"`` mode
+is opaque and uses a depth test instead, with ties broken by the smallest fragment id, so it is
+exact and deterministic.
+
+Determinism: on the CPU, kernels run their threads in a fixed order, so a render is bit-for-bit
+repeatable. On CUDA the blend buffers are summed with float atomics in an unspecified order, so
+two renders may differ by float rounding (at most one step in a byte channel); the opaque and
+wireframe modes are exact there too.
+
+Colours are blended as stored in the textures (display-referred sRGB values), like the original
+program's fixed-function blending. Texture sequencing (``scene.sequencing``) is not reproduced:
+each flame shows its scene texture.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib.util import find_spec
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from ._io import atomic_path
+from .kernels.raster import (
+    STAGE_BLEND,
+    STAGE_DEPTH,
+    STAGE_PICK,
+    STAGE_SHADE,
+    launch_draw_lines,
+    launch_project_points,
+    launch_rasterize_triangles,
+    launch_resolve_blended,
+    launch_resolve_colour,
+)
+from .model import Model
+from .params import ParamError
+from .scene import Scene
+from .simulator import Simulator
+from .textures import N_FLAME_TEXTURES, cloth_texture_path, load_texture
+
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "MODES",
+    "Camera",
+    "Renderer",
+    "check_image_path",
+    "flame_bounds",
+    "write_images",
+]
+
+MODES = ("textured", "wireframe", "cloth")
+"""Drawing modes of :class:`Renderer`."""
+DEFAULT_BACKGROUND = (0.02, 0.02, 0.035)
+"""A dark blue-black, RGB in [0, 1]."""
+WIRE_COLOUR = (1.0, 0.62, 0.22)
+"""Line colour of wireframe mode, RGB in [0, 1]."""
+DEFAULT_FOV = 40.0
+"""Vertical field of view of the default framing, degrees."""
+DEFAULT_VIEW = (0.0, 0.35, 1.0)
+"""Direction from the flames to the default camera: in front (+Z) and a little above."""
+IMAGE_SUFFIXES = (".png", ".gif", ".mp4")
+"""Files :func:`write_images` writes."""
+
+
+def _vector(value, name: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = np.array([])
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise ParamError(f"camera {name} = {value!r}: must be three finite numbers")
+    return v
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera looking from ``position`` at ``target``, world units (metres).
+
+    Attributes:
+        position: Eye position.
+        target: The point at the centre of the image.
+        up: World direction that appears upward; need not be orthogonal to the view direction.
+        fov_y_degrees: Vertical field of view, degrees, in (0, 180).
+        near: Triangles and edges with a corner closer than this (metres along the view
+            direction) are not drawn.
+    """
+
+    position: tuple = (0.0, 5.0, 30.0)
+    target: tuple = (0.0, 5.0, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    fov_y_degrees: float = DEFAULT_FOV
+    near: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("position", "target", "up"):
+            object.__setattr__(self, name, tuple(float(c) for c in _vector(getattr(self, name), name)))
+        if not isinstance(self.fov_y_degrees, (int, float)) or not 0.0 < self.fov_y_degrees < 180.0:
+            raise ParamError(f"camera fov = {self.fov_y_degrees!r}: must be between 0 and 180 degrees")
+        if not isinstance(self.near, (int, float)) or not 0.0 < self.near < math.inf:
+            raise ParamError(f"camera near = {self.near!r}: must be a finite distance > 0")
+        forward = np.subtract(self.target, self.position)
+        if np.linalg.norm(forward) == 0.0:
+            raise ParamError("camera position and target are the same point")
+        if np.linalg.norm(np.cross(forward, self.up)) <= 1e-9 * np.linalg.norm(forward) * np.linalg.norm(self.up):
+            raise ParamError(f"camera up = {self.up}: must not be parallel to the view direction")
+
+    @property
+    def focal(self) -> float:
+        """``1 / tan(fov_y / 2)``: the projection's vertical scale."""
+        return 1.0 / math.tan(math.radians(self.fov_y_degrees) / 2.0)
+
+    @property
+    def distance(self) -> float:
+        """Distance from the position to the target."""
+        return float(np.linalg.norm(np.subtract(self.target, self.position)))
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit ``(right, up, forward)`` vectors of the camera, a right-handed view frame."""
+        return _basis(np.subtract(self.target, self.position), np.asarray(self.up))
+
+    @classmethod
+    def parse(cls, text: str) -> Camera:
+        """A camera from ``"px,py,pz:tx,ty,tz[:fov]"`` (position, target, optional fov degrees).
+
+        Raises:
+            ParamError: The text is not in that form.
+        """
+        parts = str(text).split(":")
+        try:
+            if len(parts) not in (2, 3):
+                raise ValueError
+            position, target = ([float(c) for c in p.split(",")] for p in parts[:2])
+            fov = float(parts[2]) if len(parts) == 3 else DEFAULT_FOV
+        except ValueError:
+            raise ParamError(f"camera {text!r}: must be px,py,pz:tx,ty,tz or px,py,pz:tx,ty,tz:fov") from None
+        return cls(position=position, target=target, fov_y_degrees=fov)
+
+    @classmethod
+    def framing(cls, lo, hi, aspect: float, fov_y_degrees: float = DEFAULT_FOV, view=DEFAULT_VIEW,
+                up=(0.0, 1.0, 0.0), margin: float = 1.05) -> Camera:
+        """The camera looking along ``-view`` at the centre of a box, just far enough to see it all.
+
+        The distance is the smallest at which every corner of the box, its extent scaled by
+        ``margin``, projects inside the image.
+
+        Args:
+            lo, hi: Opposite corners of the box, world coordinates.
+            aspect: Image width over height.
+            fov_y_degrees: Vertical field of view.
+            view: Direction from the box's centre toward the camera.
+            up: World up direction.
+            margin: Extra room around the box, a factor >= 1.
+        """
+        lo, hi = _vector(lo, "lo"), _vector(hi, "hi")
+        centre = (lo + hi) / 2.0
+        right, cam_up, forward = _basis(-_vector(view, "view"), _vector(up, "up"))
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        rel = corners - centre
+        tan_y = math.tan(math.radians(fov_y_degrees) / 2.0)
+        tan_x = tan_y * aspect
+        along = rel @ forward
+        need = np.maximum(np.abs(rel @ right) * margin / tan_x, np.abs(rel @ cam_up) * margin / tan_y) - along
+        distance = max(float(need.max()), 1e-3)
+        return cls(position=centre - forward * distance, target=centre, up=up, fov_y_degrees=fov_y_degrees,
+                   near=min(0.05, distance * 1e-3))
+
+    @classmethod
+    def for_scene(cls, scene: Scene, aspect: float, **kwargs) -> Camera:
+        """The default framing of a scene: every flame, with room for it to rise and sway.
+
+        Args:
+            scene: The flames to frame.
+            aspect: Image width over height.
+            **kwargs: Passed to :meth:`framing`.
+        """
+        return cls.framing(*flame_bounds(scene), aspect, **kwargs)
+
+
+def _basis(forward: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    forward = forward / np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right = right / np.linalg.norm(right)
+    return right, np.cross(right, forward), forward
+
+
+def flame_bounds(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """A world box that holds every flame of ``scene`` through its motion.
+
+    A flame of rest height ``H`` (its cloth's ``(height - 1) * spacing``) rises to about 1.5 H
+    under buoyancy and sways back along -Z by up to about 0.7 H; the box allows for that, and for
+    a little sideways sway.
+
+    Returns:
+        ``(lo, hi)``, opposite corners, float64 metres.
+    """
+    cloth = scene.cloth
+    spacing = float(cloth.spacing)
+    half = (cloth.width - 1) * spacing / 2.0
+    height = (cloth.height - 1) * spacing
+    lo = np.array([-half - 0.1 * height, 0.0, -0.7 * height])
+    hi = np.array([half + 0.1 * height, 1.5 * height, 0.2 * height])
+    return scene.offsets.min(axis=0) + lo, scene.offsets.max(axis=0) + hi
+
+
+def _texture_array(images: Sequence[np.ndarray], device) -> tuple[wp.array, wp.array]:
+    """Premultiplied float texels of ``images``, stacked flat, and their ``(start, w, h)`` table."""
+    flat, info, start = [], [], 0
+    for k, image in enumerate(images):
+        image = np.asarray(image)
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4) or 0 in image.shape:
+            raise ParamError(f"texture {k}: shape {image.shape} dtype {image.dtype}; must be an 8-bit RGB or "
+                             "RGBA image")
+        if image.shape[2] == 3:
+            image = np.concatenate([image, np.full(image.shape[:2] + (1,), 255, np.uint8)], axis=2)
+        rgba = image.astype(np.float32) / 255.0
+        rgba[..., :3] *= rgba[..., 3:]
+        flat.append(rgba.reshape(-1, 4))
+        info.append((start, image.shape[1], image.shape[0]))
+        start += image.shape[0] * image.shape[1]
+    texels = wp.array(np.concatenate(flat), dtype=wp.vec4, device=device)
+    return texels, wp.array(np.array(info, dtype=np.int32), dtype=wp.vec3i, device=device)
+
+
+class Renderer:
+    """Draws the flames of a simulation into images, on the simulation's device.
+
+    Args:
+        sim_or_model: A :class:`~silkflame_warp.Simulator` (then :meth:`render` reads its current
+            positions by default) or its :class:`~silkflame_warp.model.Model`.
+        width, height: Image size, pixels, each 1..16384.
+        camera: The view; default :meth:`Camera.for_scene` for this image's aspect ratio. May be
+            replaced later through the :attr:`camera` property.
+        mode: One of :data:`MODES`; default ``"textured"`` if the scene is textured, else
+            ``"cloth"``.
+        glow: Textured mode: add each layer's premultiplied colour on top, times this gain
+            (``True`` is 1). Overlapping flames then brighten, like additive blending.
+        background: RGB in [0, 1].
+        alpha: Return RGBA with straight alpha over a transparent background (the background
+            colour is then unused) instead of RGB composited over the background.
+        textures: Images to draw instead of the packaged ones, each ``(H, W, 3 or 4)`` uint8, row
+            0 the top (v = 1). Textured mode indexes them with the scene's per-flame texture
+            numbers; cloth mode draws the first on every flame.
+
+    Example:
+        >>> sim = Simulator(Scene.load("torch"), device="cpu")
+        >>> sim.step(100)
+        >>> Renderer(sim, 160, 90).render().shape
+        (90, 160, 3)
+    """
+
+    def __init__(self, sim_or_model: Simulator | Model, width: int = 640, height: int = 360,
+                 camera: Camera | None = None, mode: str | None = None, glow: bool | float = False,
+                 background: Sequence[float] = DEFAULT_BACKGROUND, alpha: bool = False,
+                 textures: Sequence[np.ndarray] | None = None):
+        if isinstance(sim_or_model, Simulator):
+            self.sim, self.model = sim_or_model, sim_or_model.model
+        elif isinstance(sim_or_model, Model):
+            self.sim, self.model = None, sim_or_model
+        else:
+            raise ParamError(f"Renderer needs a Simulator or a Model, not {type(sim_or_model).__name__}")
+        for name, value in (("width", width), ("height", height)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= 16384:
+                raise ParamError(f"image {name} = {value!r}: must be an integer in 1..16384")
+        scene = self.model.scene
+        mode = mode or ("textured" if scene.textured else "cloth")
+        if mode not in MODES:
+            raise ParamError(f"mode {mode!r}: must be one of {', '.join(MODES)}")
+        glow = float(glow)
+        if not 0.0 <= glow < math.inf:
+            raise ParamError(f"glow = {glow!r}: must be a finite gain >= 0")
+        bg = np.asarray(background, dtype=np.float64)
+        if bg.shape != (3,) or not ((bg >= 0.0) & (bg <= 1.0)).all():
+            raise ParamError(f"background = {background!r}: must be three numbers in 0..1")
+        self.width, self.height, self.mode = int(width), int(height), mode
+        self.glow, self.background, self.channels = glow, tuple(bg), 4 if alpha else 3
+        device = self.device = self.model.device
+        topo = self.model.topology
+        faces = topo.faces
+        tris = np.concatenate([faces[:, [0, 1, 2]], faces[:, [0, 2, 3]]])
+        edges = np.sort(np.concatenate([faces[:, [k, (k + 1) % 4]] for k in range(4)]), axis=1)
+        edges = np.unique(edges, axis=0)
+
+        if textures is None:
+            if mode == "cloth":
+                textures = [load_texture(cloth_texture_path())]
+            else:
+                textures = [load_texture(k) for k in range(N_FLAME_TEXTURES)]
+        textures = list(textures)
+        if not textures:
+            raise ParamError("textures: give at least one image")
+        flame_texture = np.zeros(self.model.n_flames, np.int32) if mode == "cloth" else scene.textures
+        if mode == "textured" and flame_texture.max() >= len(textures):
+            raise ParamError(f"textures: the scene uses texture {int(flame_texture.max())} but only "
+                             f"{len(textures)} were given")
+
+        h, w = self.height, self.width
+        blend, opaque = mode == "textured", mode == "cloth"
+        full, one = (h, w), (1, 1)
+        with wp.ScopedDevice(device):
+            self._triangles = wp.array(tris.astype(np.int32), dtype=wp.vec3i)
+            self._edges = wp.array(edges.astype(np.int32), dtype=wp.vec2i)
+            self._uvs = wp.array(topo.uvs, dtype=wp.vec2)
+            self._flame_texture = wp.array(flame_texture.astype(np.int32), dtype=wp.int32)
+            self._texels, self._texture_info = _texture_array(textures, device)
+            self._rel_offsets = wp.empty(self.model.n_flames, dtype=wp.vec3)
+            self._screen = wp.empty((self.model.n_flames, self.model.n_points), dtype=wp.vec3)
+            self._accum = wp.zeros(full if blend else one, dtype=wp.vec4)
+            self._reveal = wp.zeros(full if blend else one, dtype=float)
+            self._glow = wp.zeros(full if blend else one, dtype=wp.vec3)
+            self._depth = wp.zeros(full if opaque else one, dtype=float)
+            self._fragment = wp.zeros(full if opaque else one, dtype=wp.int32)
+            self._colour = wp.zeros(one if blend else full, dtype=wp.vec4)
+            self._image = wp.empty(h * w * self.channels, dtype=wp.uint8)
+        self.camera = camera or Camera.for_scene(scene, w / h)
+
+    @property
+    def camera(self) -> Camera:
+        """The view. Setting it updates the flames' offsets relative to the eye on the device."""
+        return self._camera
+
+    @camera.setter
+    def camera(self, camera: Camera) -> None:
+        if not isinstance(camera, Camera):
+            raise ParamError(f"camera must be a Camera, not {type(camera).__name__}")
+        self._camera = camera
+        # offset - eye in float64, then float32: precision does not depend on the layout's size
+        self._rel_offsets.assign((self.model.offsets - np.asarray(camera.position)).astype(np.float32))
+
+    def render(self, state_x: wp.array | None = None) -> np.ndarray:
+        """Draw one image.
+
+        Args:
+            state_x: ``(n_flames, n_points)`` vec3 local positions on the model's device, such as
+                ``sim.state.x``; default: the simulator's current positions.
+
+        Returns:
+            ``(height, width, 3)`` uint8 RGB, row 0 the top, or ``(height, width, 4)`` RGBA when
+            made with ``alpha=True``.
+
+        Raises:
+            ParamError: No positions given to a renderer made from a Model, or positions of the
+                wrong shape, type or device.
+        """
+        if state_x is None:
+            if self.sim is None:
+                raise ParamError("render() needs state_x: this renderer was made from a Model, not a Simulator")
+            state_x = self.sim.state.x
+        model = self.model
+        if not isinstance(state_x, wp.array) or state_x.dtype != wp.vec3 \
+                or state_x.shape != (model.n_flames, model.n_points) or state_x.device != self.device:
+            raise ParamError(f"state_x must be a ({model.n_flames}, {model.n_points}) vec3 Warp array on "
+                             f"{self.device.alias}")
+        w, h, cam = self.width, self.height, self._camera
+        launch_project_points(model, state_x, self._rel_offsets, cam, w, h, self._screen)
+        stages = ()
+        if self.mode == "textured":
+            self._accum.zero_()
+            self._reveal.zero_()
+            self._glow.zero_()
+            stages = (STAGE_BLEND,)
+        elif self.mode == "cloth":
+            self._depth.fill_(math.inf)
+            self._fragment.fill_(np.iinfo(np.int32).max)
+            self._colour.zero_()
+            stages = (STAGE_DEPTH, STAGE_PICK, STAGE_SHADE)
+        else:
+            self._colour.zero_()
+            launch_draw_lines(model, self._screen, self._edges, w, h, cam.near, (*WIRE_COLOUR, 1.0), self._colour)
+        for stage in stages:
+            launch_rasterize_triangles(model, self._screen, self._triangles, self._uvs, self._flame_texture,
+                                       self._texture_info, self._texels, w, h, cam.near, cam.distance, stage,
+                                       self._accum, self._reveal, self._glow, self._depth, self._fragment,
+                                       self._colour)
+        if self.mode == "textured":
+            launch_resolve_blended(model, self._accum, self._reveal, self._glow, self.background, self.glow,
+                                   self.channels, self._image)
+        else:
+            launch_resolve_colour(model, self._colour, self.background, self.channels, self._image)
+        image = self._image.numpy().reshape(h, w, self.channels)
+        return image.copy() if self.device.is_cpu else image  # on the CPU, numpy() shares the buffer
+
+
+def check_image_path(path: str | os.PathLike, n_images: int | None = None) -> Path:
+    """Check, before any work, that :func:`write_images` can write ``path``.
+
+    Args:
+        path: Target file: .png (one image), .gif or .mp4 (an animation).
+        n_images: Images that will be written, if known.
+
+    Raises:
+        ParamError: Unknown suffix, several images for a PNG, or MP4 without imageio-ffmpeg.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in IMAGE_SUFFIXES:
+        raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; use one of: "
+                         f"{', '.join(IMAGE_SUFFIXES)}")
+    if suffix == ".png" and n_images is not None and n_images != 1:
+        raise ParamError(f"output {path}: a PNG holds one image, not {n_images}; use .gif or .mp4")
+    if suffix == ".mp4" and find_spec("imageio_ffmpeg") is None:
+        raise ParamError("writing MP4 needs imageio-ffmpeg: pip install 'silkflame-warp[video]'")
+    return path
+
+
+def write_images(path: str | os.PathLike, images: Sequence[np.ndarray], fps: float = 30.0) -> Path:
+    """Write one image (.png) or an animation (.gif, looping; .mp4, H.264) atomically.
+
+    The file appears only once it is complete; on failure nothing is left behind.
+
+    Args:
+        path: Target file; see :func:`check_image_path`.
+        images: ``(H, W, 3 or 4)`` uint8 images, all the same size.
+        fps: Frames per second of an animation, > 0.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ParamError: See :func:`check_image_path`; also a bad ``fps`` or an unwritable file.
+    """
+    import imageio.v3 as iio
+
+    path = check_image_path(path, len(images))
+    if not isinstance(fps, (int, float)) or not 0.0 < fps < math.inf:
+        raise ParamError(f"fps = {fps!r}: must be a finite number > 0")
+    suffix = path.suffix.lower()
+    try:
+        with atomic_path(path) as tmp:
+            if suffix == ".png":
+                iio.imwrite(tmp, images[0])
+            elif suffix == ".gif":
+                iio.imwrite(tmp, np.stack(images), extension=".gif", duration=1000.0 / fps, loop=0)
+            else:
+                frames = np.stack(images)
+                if frames.shape[-1] == 4:
+                    frames = frames[..., :3]
+                iio.imwrite(tmp, frames, extension=".mp4", fps=fps)
+    except OSError as e:
+        raise ParamError(f"output {path}: cannot write: {e}") from None
+    return path
