@@ -38,6 +38,11 @@ def _cmd_run(args: argparse.Namespace) -> None:
     from .scene import Scene
     from .simulator import Simulator
 
+    if args.preview is not None:
+        from .render import Renderer, check_image_path, write_images
+
+        check_image_path(args.preview, 1)
+        width, height = _parse_size(args.size)
     scene = Scene.load(args.scene)
     frames = scene.frames if args.frames is None else args.frames
     sim = Simulator(scene, device=args.device)
@@ -48,6 +53,9 @@ def _cmd_run(args: argparse.Namespace) -> None:
     if stats.path is not None:
         line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}"
     print(line)
+    if args.preview is not None:
+        path = write_images(args.preview, [Renderer(sim, width, height).render()])
+        print(f"wrote {path}: the last frame, {width}x{height}")
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -114,6 +122,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="write all frames to this file: .usda, .usdc, .usd, .usdz or .npz")
     run.add_argument("--clip-frames", type=int, metavar="N",
                      help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
+    run.add_argument("--preview", metavar="FILE.png", help="also draw the last frame to this PNG")
+    run.add_argument("--size", default="640x360", metavar="WxH", help="preview size in pixels (default 640x360)")
     run.set_defaults(func=_cmd_run)
 
     render = commands.add_parser(

@@ -36,6 +36,17 @@ def test_run_writes_frames_equal_to_the_api(tmp_path):
     assert list(tmp_path.joinpath("out").iterdir()) == [tmp_path / "out" / "v.npz"]  # no temporary left
 
 
+def test_run_writes_usd_and_preview(tmp_path):
+    import imageio.v3 as iio
+
+    result = silkflame(tmp_path, "run", "torch", "--frames", "50", "--device", "cpu", "--out", "t.usdz",
+                       "--preview", "t.png", "--size", "96x64")
+    assert result.returncode == 0, result.stderr
+    image = iio.imread(tmp_path / "t.png")
+    assert image.shape == (64, 96, 3) and image.max() > 200  # a bright flame over the dark background
+    assert (tmp_path / "t.usdz").stat().st_size > 10_000
+
+
 def test_run_scene_file_without_output(tmp_path):
     (tmp_path / "two.toml").write_text("frames = 20\n[layout]\nflames = 2\n[params]\nbuoyancy = [3.0, 9.0]\n")
     result = silkflame(tmp_path, "run", "two.toml", "--device", "cpu")
@@ -51,6 +62,8 @@ def test_run_scene_file_without_output(tmp_path):
         (["run", "torch", "--out", "x.obj"], "unknown format '.obj'"),
         (["run", "torch", "--frames", "0"], "frames = 0: must be an integer >= 1"),
         (["run", "bad.toml"], "bad.toml: params.mass = -1.0 for flame 0: must be > 0"),
+        (["run", "torch", "--out", "x.usda", "--preview", "p.jpg"], "unknown format '.jpg'"),
+        (["run", "torch", "--out", "x.usda", "--preview", "p.png", "--size", "big"], "--size 'big'"),
     ],
 )
 def test_errors_are_one_line_without_traceback(tmp_path, args, message):
