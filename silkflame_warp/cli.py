@@ -48,7 +48,8 @@ def _cmd_run(args: argparse.Namespace) -> None:
     sim = Simulator(scene, device=args.device)
     flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
     print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}")
-    stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name), clip_frames=args.clip_frames)
+    stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name), clip_frames=args.clip_frames,
+                     velocities=args.velocities)
     line = f"simulated {frames} frames in {stats.sim_seconds:.3f} s: {stats.sim_fps:,.0f} frames/s"
     if stats.path is not None:
         line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}"
@@ -122,6 +123,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="write all frames to this file: .usda, .usdc, .usd, .usdz or .npz")
     run.add_argument("--clip-frames", type=int, metavar="N",
                      help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
+    run.add_argument("--velocities", action="store_true",
+                     help="USD: also write point velocities, for motion blur (about doubles the file)")
     run.add_argument("--preview", metavar="FILE.png", help="also draw the last frame to this PNG")
     run.add_argument("--size", default="640x360", metavar="WxH", help="preview size in pixels (default 640x360)")
     run.set_defaults(func=_cmd_run)

@@ -81,6 +81,7 @@ def simulate(
     out: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
     clip_frames: int | None = None,
+    velocities: bool = False,
 ) -> RunStats:
     """Step ``sim`` by ``frames`` frames, writing every frame to ``out`` if given.
 
@@ -93,6 +94,8 @@ def simulate(
         out: Output file; its suffix picks the format (:func:`open_writer`).
         progress: Called as ``progress(done, frames)`` now and then.
         clip_frames: For USD output, frames per value clip (bounds memory on long runs).
+        velocities: For USD output, also write point velocities (for motion blur); about
+            doubles the file and the memory it needs.
     """
     if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
         raise ParamError(f"frames = {frames!r}: must be an integer >= 1")
@@ -102,7 +105,7 @@ def simulate(
     try:
         if writer:
             start = time.perf_counter()
-            writer.write(sim.positions(local=True), sim.velocities())
+            writer.write(sim.positions(local=True), sim.velocities() if velocities else None)
             output_seconds += time.perf_counter() - start
         done = 0
         while done < frames:
@@ -113,7 +116,7 @@ def simulate(
             sim_seconds += time.perf_counter() - start
             if writer:
                 start = time.perf_counter()
-                writer.write(sim.positions(local=True), sim.velocities())
+                writer.write(sim.positions(local=True), sim.velocities() if velocities else None)
                 output_seconds += time.perf_counter() - start
             done += n
             if progress:

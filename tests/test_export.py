@@ -31,6 +31,22 @@ def test_usd_holds_the_simulated_frames(tmp_path, device, suffix):
         assert mesh.GetPrim().GetAttribute("primvars:silkflame:texture").Get() == scene.textures[i]
 
 
+def test_velocities_only_on_request(tmp_path):
+    from pxr import Usd, UsdGeom
+
+    for wanted in (False, True):
+        sim = Simulator(Scene.grid(2), device="cpu")
+        path = simulate(sim, 5, out=tmp_path / f"v{wanted}.usdc", velocities=wanted).path
+        stage = Usd.Stage.Open(str(path))
+        mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Flames/flame_0001/mesh"))
+        samples = mesh.GetVelocitiesAttr().GetTimeSamples()
+        if wanted:
+            assert samples == list(range(6))
+            np.testing.assert_allclose(np.array(mesh.GetVelocitiesAttr().Get(5)), sim.velocities()[1], atol=1e-6)
+        else:
+            assert samples == []
+
+
 @pytest.mark.parametrize("suffix", [".usdc", ".npz"])
 def test_interrupted_run_leaves_nothing(tmp_path, suffix):
     out = tmp_path / f"flames{suffix}"
