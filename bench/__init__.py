@@ -1,1 +1,1 @@
-"""Benchmarks; never part of the test run. Run ``python -m bench.step_fps``."""
+"""Benchmarks; never part of the test run. Run ``python -m bench`` (``--help`` for the options)."""

@@ -11,6 +11,13 @@ Example:
 """
 
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path as _Path
+
+# Installed, kernels/, scenes/ and textures/ are subpackages of this one. In a source checkout
+# they sit beside it instead: let the package find them there, so running from the checkout works.
+_checkout = _Path(__file__).resolve().parent.parent
+if not (_Path(__file__).parent / "kernels").is_dir() and (_checkout / "kernels" / "__init__.py").is_file():
+    __path__.append(str(_checkout))
 
 from .params import Cloth, FlameParams, ParamError
 from .reference import NumpySimulator

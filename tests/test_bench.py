@@ -1,0 +1,92 @@
+"""The benchmark runner's --quick mode on the CPU: shape and sanity of its output, never its speed."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+# the bench package lives at the repository root, beside the tests; appended last so that the
+# installed silkflame_warp (with its kernels, textures and scenes) still wins
+sys.path.append(str(Path(__file__).resolve().parents[1]))
+
+
+def _numbers(value, where=""):
+    """Every number inside a JSON value, with where it was found."""
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return
+    if isinstance(value, (int, float)):
+        yield where, value
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            yield from _numbers(v, f"{where}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            yield from _numbers(v, f"{where}[{i}]")
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    from bench.runner import main
+
+    out = tmp_path_factory.mktemp("bench")
+    doc = main(["--quick", "--device", "cpu", "--out", str(out)])
+    return out, doc
+
+
+def test_quick_writes_json_with_every_section(quick_run):
+    out, doc = quick_run
+    on_disk = json.loads((out / "bench.json").read_text())
+    assert on_disk["results"] == json.loads(json.dumps(doc["results"]))
+    for key in ("versions", "host", "devices", "workload", "bytes_per_point", "report", "results", "skipped",
+                "peers", "renderer", "compile_s", "notes"):
+        assert key in on_disk, key
+    assert on_disk["versions"]["warp"] and on_disk["versions"]["silkflame_warp"]
+    assert on_disk["devices"]["cpu"]["name"]
+
+
+def test_quick_figures_are_positive_and_finite(quick_run):
+    _, doc = quick_run
+    sim = {(r["impl"], r["flames"]) for r in doc["results"] if r["mode"] == "sim"}
+    assert {("warp", 1), ("warp", 144), ("numpy", 1), ("numpy", 144)} <= sim
+    if doc["peers"]["newton"]["available"]:
+        assert {("newton", 1), ("newton", 144)} <= sim
+        assert all(a["ok"] for a in doc["peers"]["agreement"])
+    else:
+        assert doc["peers"]["newton"]["reason"]
+    assert any(r["mode"] == "sim+usd" for r in doc["results"])
+    assert doc["renderer"]["available"] == any(r["mode"] == "sim+render" for r in doc["results"])
+    for r in doc["results"]:
+        assert r["device_name"]
+        assert {"median", "min", "max"} <= set(r["fps"])
+        assert r["fps"]["min"] <= r["fps"]["median"] <= r["fps"]["max"]
+        assert len(r["rates"]) >= 3
+        if r["impl"] == "warp" and r["mode"] == "sim":
+            assert 0 < r["roofline"]["fraction"] and "touched_fraction" in r["roofline"]
+        for where, x in _numbers(r):
+            assert math.isfinite(x) and x > 0, (r["impl"], r["mode"], r["flames"], where, x)
+    for where, x in _numbers(doc["devices"]["cpu"]["copy_bandwidth"]):
+        assert math.isfinite(x) and x > 0, where
+
+
+def test_quick_keeps_the_reports_figures(quick_run):
+    _, doc = quick_run
+    report = doc["report"]
+    assert report["flames"] == [1, 4, 9, 16, 25, 36, 49, 64, 81, 100, 121, 144]
+    assert len(report["fps"]) == 4 and "render-loop" in report["label"]
+    for fps in report["fps"].values():
+        assert len(fps) == 12 and all(math.isfinite(x) and x > 0 for x in fps)
+
+
+def test_quick_writes_the_plot_when_matplotlib_is_installed(quick_run):
+    out, doc = quick_run
+    if importlib.util.find_spec("matplotlib") is None:
+        assert doc["plot"] is None
+        pytest.skip("matplotlib not installed (bench extra)")
+    png = out / "bench.png"
+    assert doc["plot"] == "bench.png" and png.stat().st_size > 1000
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
