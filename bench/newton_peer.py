@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 import warp as wp
-from silkflame_warp.kernels.integrate import wind_is_on
+from silkflame_warp.kernels.integrate import advance_clock, wind_is_on
 
 from silkflame_warp.scene import Scene
 from silkflame_warp.simulator import resolve_device
@@ -63,12 +63,6 @@ def add_wind(
     flame = tid // points_per_flame
     if wind_is_on(clock[0], dt, phase[flame], wind_on[flame], wind_off[flame]):
         f[tid] = f[tid] + wind[flame]
-
-
-@wp.kernel
-def count_step(clock: wp.array(dtype=wp.int64)):
-    """Advance the step counter by one."""
-    clock[0] = clock[0] + wp.int64(1)
 
 
 def _uniform(p: dict[str, np.ndarray], name: str) -> float:
@@ -140,7 +134,7 @@ class NewtonSimulator:
                           wp.float64(dt)],
                   outputs=[state_in.particle_f], device=self.device)
         self.solver.step(state_in, state_out, self.control, None, dt)
-        wp.launch(count_step, dim=1, outputs=[self.clock], device=self.device)
+        wp.launch(advance_clock, dim=1, outputs=[self.clock], device=self.device)
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of one solver step each."""
