@@ -105,6 +105,35 @@ def _cmd_render(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {width}x{height}, {renderer.mode}, {what} on {sim.device.alias}")
 
 
+def _cmd_view(args: argparse.Namespace) -> None:
+    from .scene import Scene
+    from .viewer import Viewer
+
+    if not 0 <= args.port <= 65535:
+        raise ParamError(f"--port {args.port}: must be 0..65535")
+    logging.getLogger("websockets").setLevel(logging.CRITICAL)  # not every opened or dropped connection
+    scene = Scene.load(args.scene)
+    try:
+        viewer = Viewer(scene, device=args.device, host=args.host, port=args.port)
+    except ImportError as e:
+        raise ParamError(str(e)) from None
+    try:
+        viewer.start()
+        port = viewer.port
+        if args.port and port != args.port:
+            print(f"port {args.port} is in use; using port {port} instead")
+        where = "localhost" if args.host in ("127.0.0.1", "localhost", "::1", "0.0.0.0", "::") else args.host
+        print(f"silkflame viewer on {viewer.url}  (remote: ssh -L {port}:{where}:{port} user@host, "
+              f"then open http://localhost:{port})")
+        print("press Ctrl-C to stop")
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("silkflame viewer: stopped")
+    finally:
+        viewer.close()
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -149,6 +178,19 @@ def _parser() -> argparse.ArgumentParser:
                         help="animations: draw every K-th frame (default: about 30 images per simulated second)")
     render.add_argument("--fps", type=float, help="animations: images per second (default: real time)")
     render.set_defaults(func=_cmd_render)
+
+    view = commands.add_parser(
+        "view", help="run a scene in an interactive web viewer (needs the viewer extra)",
+        description="Serve a live, interactive view of a scene on a local web page: open the printed URL in a "
+                    "browser, on this machine or through a forwarded port.")
+    view.add_argument("scene", nargs="?", default="torch",
+                      help="scene .toml file, or the name of a packaged scene (default: torch)")
+    view.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080; if it is taken, the "
+                                                             "next free one is used and said)")
+    view.add_argument("--host", default="127.0.0.1",
+                      help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0: every interface)")
+    view.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
+    view.set_defaults(func=_cmd_view)
     return parser
 
 

@@ -1,0 +1,527 @@
+"""An interactive web viewer of a running simulation, served with viser.
+
+``silkflame view`` (or :class:`Viewer`) starts a local web server. Any browser that reaches it
+(directly, or through a forwarded port from a remote GPU machine) shows the flames and the
+original program's controls, all acting on the live simulation:
+
+* Project: Run, Pause, Reset; simulation and display frames per second; the device.
+* Forces: Internal (spring constant, damping, mass, rest length) and External (buoyancy, wind on
+  and off times, wind force). Each slider sets one value for every flame through
+  :meth:`~silkflame_warp.Simulator.set_params`, with no rebuild; a refused value (out of range, or
+  an unstable time step) is reported and the slider goes back.
+* Draw: wireframe, textured flames or the plain cloth, and the number of flames (a rebuild).
+* Scene: load a scene file, a seed for the texture choice (a rebuild), and export to USD.
+
+How the flames reach the browser: viser's updatable meshes take one colour and opacity each, and
+its textured meshes are static, so neither can show alpha-textured cloth that moves. Instead, at
+up to ``fps`` times a second, the project's own Warp rasteriser (:class:`~silkflame_warp.render.
+Renderer`, the same pictures as ``silkflame render``) draws the flames from each browser's camera
+pose, straight from the device arrays, and the image is sent as the scene's background. The Draw
+toggles pick the rasteriser's mode, as ``render --wireframe`` and ``--no-texture`` do: the cloth's
+quad edges, or the opaque cloth checker texture (which a single-colour viser mesh could not show).
+One image per view is all that crosses the network, whatever the number of flames.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import math
+import socket
+import threading
+import time
+import warnings
+from pathlib import Path
+from typing import Self
+
+import numpy as np
+
+from .params import FlameParams, ParamError
+from .scene import Scene
+from .simulator import SimulationError, Simulator
+
+__all__ = ["Viewer", "flame_counts"]
+
+_INSTALL_HINT = "the viewer needs viser: pip install 'silkflame-warp[viewer]'"
+
+# (field, label, min, max, step) of each slider; "spacing" scales with the cloth's point spacing.
+_INTERNAL = (
+    ("stiffness", "Spring constant (N/m)", 1.0, 2000.0, 1.0),
+    ("damping", "Damping (N s/m)", 0.0, 10.0, 0.01),
+    ("mass", "Mass (kg)", 0.1, 50.0, 0.1),
+    ("rest_length", "Rest length (m)", 0.1, 3.0, 0.01),
+)
+_EXTERNAL = (
+    ("buoyancy", "Buoyancy (N)", -20.0, 40.0, 0.1),
+    ("wind_on", "Wind on (s)", 0.0, 10.0, 0.1),
+    ("wind_off", "Wind off (s)", 0.0, 20.0, 0.1),
+)
+_WIND_LIMIT = 100.0
+
+
+def flame_counts(cuda: bool) -> list[int]:
+    """Choices of the number of flames: 1, 4, 9 ... 144 as in the report, and more on CUDA."""
+    counts = [k * k for k in range(1, 13)]
+    return counts + [256, 1024, 4096, 16384] if cuda else counts
+
+
+def _import_viser():
+    try:
+        import viser
+        import viser.transforms
+    except ImportError:
+        raise ImportError(_INSTALL_HINT) from None
+    return viser
+
+
+def _separation(offsets: np.ndarray) -> float | None:
+    """Distance between neighbouring flames of a grid layout, or None to use the default."""
+    for axis in (0, 2):
+        values = np.unique(np.round(offsets[:, axis], 9))
+        if len(values) > 1:
+            return float(np.diff(values).min())
+    return None
+
+
+def _per_flame(value: np.ndarray, n_flames: int) -> np.ndarray:
+    """A per-flame array repeated (or cut) cyclically to ``n_flames`` entries."""
+    return value[np.arange(n_flames) % len(value)]
+
+
+class Viewer:
+    """A web viewer that runs a simulation and draws it in the browser.
+
+    The simulation and drawing run on a background thread; the GUI handles are attributes (for
+    example :attr:`stiffness`, :attr:`run_button`, :attr:`flames`) and may be driven from Python
+    through viser's API (``viewer.stiffness.value = 150.0``) as well as from the browser.
+
+    Args:
+        scene: The scene to start with.
+        device: Warp device; see :func:`~silkflame_warp.resolve_device`.
+        host: Address to listen on. The default, loopback, is reachable only from this machine
+            (or through an SSH-forwarded port).
+        port: Port to listen on; if it is taken, the next free one is used (see :attr:`port`).
+            0 picks any free port.
+        fps: Highest rate at which images are drawn and sent, per second.
+        resolution: Height in pixels of the images drawn (at most the browser's canvas height);
+            the width follows the canvas's aspect ratio.
+
+    Raises:
+        ImportError: viser is not installed.
+
+    Example:
+        >>> with Viewer(Scene.load("torch"), device="cpu", port=0) as viewer:
+        ...     viewer.run_button.value = True     # as if Run were clicked
+        ...     print(viewer.url)
+    """
+
+    def __init__(self, scene: Scene, device=None, host: str = "127.0.0.1", port: int = 8080,
+                 fps: float = 30.0, resolution: int = 360):
+        self._viser = _import_viser()
+        if not 0.0 < fps < math.inf:
+            raise ParamError(f"fps = {fps!r}: must be a finite number > 0")
+        if isinstance(resolution, bool) or not isinstance(resolution, int) or not 16 <= resolution <= 4096:
+            raise ParamError(f"resolution = {resolution!r}: must be an integer in 16..4096 pixels")
+        self.sim = Simulator(scene, device=device)
+        self.host, self.requested_port, self.fps, self.resolution = host, int(port), float(fps), resolution
+        self.server = None
+        self.running = False
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._export_thread: threading.Thread | None = None
+        self._syncing = False
+        self._renderers: dict = {}
+        self._textures: dict = {}
+        self._drawn: dict = {}
+        self._dirty = True
+        self._owed = 0.0
+        self._last_tick = time.monotonic()
+        self._window = [time.monotonic(), 0, 0]  # start, frames stepped, images sent
+
+    # --- lifecycle ---------------------------------------------------------------------------
+
+    @property
+    def port(self) -> int:
+        """The port the server listens on (may differ from the one asked for)."""
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        """Address of the viewer's page."""
+        host = "localhost" if self.host in ("0.0.0.0", "::") else self.host
+        return f"http://{host}:{self.port}"
+
+    def start(self) -> Self:
+        """Start the web server and the simulation thread. Returns ``self``."""
+        if self.server is not None:
+            return self
+        try:  # viser would wait forever for an address it cannot bind
+            with socket.create_server((self.host, 0), family=socket.AF_INET6 if ":" in self.host else socket.AF_INET):
+                pass
+        except OSError as e:
+            raise ParamError(f"cannot listen on {self.host!r}: {e.strerror or e}") from None
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its own banner
+            self.server = self._viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
+        # a browser that leaves while its image is being drawn is expected, not a problem
+        warnings.filterwarnings("ignore", message="Queued a BackgroundImageMessage on a closed connection")
+        self.server.scene.set_up_direction("+y")
+        self.server.gui.configure_theme(dark_mode=True, control_width="medium")
+        self._build_gui()
+        self._frame_cameras()
+        self.server.on_client_connect(self._on_connect)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, name="silkflame-viewer", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the simulation thread and any export, and shut the server down."""
+        self._stop.set()
+        for thread in (self._thread, self._export_thread):
+            if thread is not None:
+                thread.join(timeout=10.0)
+        self._thread = self._export_thread = None
+        if self.server is not None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server.stop()
+            self.server = None
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- GUI ---------------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Project"):
+            self.run_button = gui.add_button("Run", icon=self._viser.Icon.PLAYER_PLAY)
+            self.pause_button = gui.add_button("Pause", icon=self._viser.Icon.PLAYER_PAUSE, disabled=True)
+            self.reset_button = gui.add_button("Reset", icon=self._viser.Icon.REFRESH)
+            self.sim_fps = gui.add_number("Simulation frames/s", 0.0, disabled=True)
+            self.display_fps = gui.add_number("Display frames/s", 0.0, disabled=True)
+            self.device_text = gui.add_text("Device", self.sim.device.alias, disabled=True)
+        self.run_button.on_click(lambda _: self._set_running(True))
+        self.pause_button.on_click(lambda _: self._set_running(False))
+        self.reset_button.on_click(lambda _: self._reset())
+
+        self.sliders = {}
+        with gui.add_folder("Forces"):
+            tabs = gui.add_tab_group()
+            for tab, rows in (("Internal", _INTERNAL), ("External", _EXTERNAL)):
+                with tabs.add_tab(tab):
+                    for name, label, lo, hi, step in rows:
+                        self.sliders[name] = gui.add_slider(label, lo, hi, step, lo)
+                    if tab == "External":
+                        self.sliders["wind"] = gui.add_vector3(
+                            "Wind force (N)", (0.0, 0.0, 0.0), min=(-_WIND_LIMIT,) * 3, max=(_WIND_LIMIT,) * 3,
+                            step=0.1)
+        for name, handle in self.sliders.items():
+            setattr(self, name, handle)
+            handle.on_update(lambda event, name=name: self._on_param(name, event.target))
+
+        with gui.add_folder("Draw"):
+            self.wireframe = gui.add_checkbox("Wireframe", False, hint="the cloth's edges only")
+            self.textured = gui.add_checkbox("Textured", bool(self.sim.scene.textured),
+                                             hint="flame textures; off: the plain cloth texture")
+            self.flames = gui.add_dropdown("Flames", ["1"], initial_value="1")
+        self.wireframe.on_update(lambda _: self._mark_dirty())
+        self.textured.on_update(lambda _: self._on_textured())
+        self.flames.on_update(lambda _: self._on_flames())
+
+        scene = self.sim.scene
+        with gui.add_folder("Scene"):
+            self.scene_path = gui.add_text("Scene file", scene.name, hint="a .toml file, or a packaged scene name")
+            self.load_button = gui.add_button("Load scene")
+            self.seed = gui.add_number("Seed", scene.seed, min=0, step=1, hint="picks each flame's texture")
+            self.export_path = gui.add_text("Export to", f"{scene.name}.usdz", hint=".usda, .usdc, .usd or .usdz")
+            self.export_frames = gui.add_number("Frames", scene.frames, min=1, step=1)
+            self.export_button = gui.add_button("Export", icon=self._viser.Icon.DOWNLOAD)
+        self.load_button.on_click(lambda _: self._on_load())
+        self.seed.on_update(lambda _: self._on_seed())
+        self.export_button.on_click(lambda _: self._on_export())
+        self.message = gui.add_markdown("")
+        self._sync_gui()
+
+    def _sync_gui(self) -> None:
+        """Show the simulation's parameters, flame count and look in the GUI (no callbacks)."""
+        with self._lock:
+            self._syncing = True
+            try:
+                params, scene = self.sim.model.params, self.sim.scene
+                spacing = float(scene.cloth.spacing)
+                for name, handle in self.sliders.items():
+                    value = params[name].mean(axis=0)
+                    if name == "wind":
+                        handle.value = tuple(float(v) for v in value)
+                        continue
+                    if name == "rest_length":
+                        handle.min, handle.max, handle.step = 0.1 * spacing, 3.0 * spacing, 0.01 * spacing
+                    handle.min, handle.max = min(handle.min, float(value)), max(handle.max, float(value))
+                    handle.value = float(value)
+                counts = flame_counts(self.sim.device.is_cuda)
+                options = [str(n) for n in sorted(set(counts) | {scene.n_flames})]
+                if tuple(self.flames.options) != tuple(options):
+                    self.flames.options = options
+                self.flames.value = str(scene.n_flames)
+                self.textured.value = bool(scene.textured)
+                self.seed.value = scene.seed
+                self.device_text.value = self.sim.device.alias
+            finally:
+                self._syncing = False
+
+    def _say(self, text: str, error: bool = False) -> None:
+        """Show a message under the controls; errors also pop up in every browser."""
+        self.message.content = f"**{text}**" if error else text
+        if error and self.server is not None:
+            for client in self.server.get_clients().values():
+                client.add_notification("silkflame", text, color="red", auto_close_seconds=8.0)
+
+    def _mark_dirty(self) -> None:
+        self._dirty = True
+
+    # --- actions -----------------------------------------------------------------------------
+
+    def _set_running(self, running: bool) -> None:
+        with self._lock:
+            self.running = running
+            self._owed, self._last_tick = 0.0, time.monotonic()
+            self._reset_counters()
+            self.run_button.disabled, self.pause_button.disabled = running, not running
+
+    def _reset(self) -> None:
+        with self._lock:
+            self.sim.reset()
+            self._owed = 0.0
+            self._dirty = True
+        self._say("reset: every flame at rest, t = 0")
+
+    def _on_param(self, name: str, handle) -> None:
+        if self._syncing:
+            return
+        value = handle.value
+        with self._lock:
+            try:
+                self.sim.set_params(**{name: value})
+            except ParamError as e:
+                self._say(f"not applied: {e}", error=True)
+                self._sync_gui()  # the slider goes back to the value in effect
+                return
+        self._say(f"{handle.label}: {value}")
+
+    def _on_textured(self) -> None:
+        if self._syncing:
+            return
+        with self._lock:
+            self.sim.scene.textured = bool(self.textured.value)  # also what an export writes
+            self._dirty = True
+
+    def _on_flames(self) -> None:
+        if self._syncing:
+            return
+        n = int(self.flames.value)
+        with self._lock:
+            old = self.sim.scene
+            if n == old.n_flames:
+                return
+            params = FlameParams(**{k: _per_flame(v, n) for k, v in self.sim.model.params.items()})
+            keep = {k: getattr(old, k) for k in ("frame_dt", "substeps", "frames", "seed", "name", "description",
+                                                  "textured", "sequencing")}
+            self._rebuild(lambda: Scene.grid(n, params, _separation(old.offsets), cloth=old.cloth, **keep),
+                          reframe=True)
+
+    def _on_seed(self) -> None:
+        if self._syncing:
+            return
+        seed = int(self.seed.value)
+        with self._lock:
+            old = self.sim.scene
+            if seed == old.seed:
+                return
+            params = FlameParams(**self.sim.model.params)
+            self._rebuild(lambda: dataclasses.replace(old, seed=seed, textures=None, params=params), reframe=False)
+
+    def _on_load(self) -> None:
+        source = self.scene_path.value.strip()
+        with self._lock:
+            if self._rebuild(lambda: Scene.load(source), reframe=True):
+                name = self.sim.scene.name
+                self._syncing = True
+                self.export_path.value = f"{name}.usdz"
+                self.export_frames.value = self.sim.scene.frames
+                self._syncing = False
+
+    def _rebuild(self, make_scene, reframe: bool) -> bool:
+        """Replace the simulator with one of a new scene; on a bad scene, keep the old one."""
+        with self._lock:
+            try:
+                scene = make_scene()
+                self.sim = Simulator(scene, device=self.sim.device)
+            except ParamError as e:
+                self._say(f"not applied: {e}", error=True)
+                self._sync_gui()
+                return False
+            self._renderers.clear()
+            self._owed, self._dirty = 0.0, True
+            self._sync_gui()
+            if reframe:
+                self._frame_cameras()
+        flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
+        self._say(f"{scene.name}: {flames}, t = 0")
+        return True
+
+    def _on_export(self) -> None:
+        if self._export_thread is not None and self._export_thread.is_alive():
+            self._say("an export is already running", error=True)
+            return
+        path, frames = Path(self.export_path.value.strip()), int(self.export_frames.value)
+        with self._lock:
+            from .export import USD_SUFFIXES
+
+            if path.suffix.lower() not in USD_SUFFIXES or frames < 1:
+                self._say(f"not exported: {path}, {frames} frames: give a USD file ({', '.join(USD_SUFFIXES)}) "
+                          "and at least 1 frame", error=True)
+                return
+            copy = self._copy_sim()
+        self._export_thread = threading.Thread(target=self._export, args=(copy, path, frames),
+                                               name="silkflame-export", daemon=True)
+        self._export_thread.start()
+
+    def _copy_sim(self) -> Simulator:
+        """A new simulator in the same state as the running one (parameters, positions, clock)."""
+        import warp as wp
+
+        sim = self.sim
+        copy = Simulator(sim.scene, device=sim.device)
+        copy.set_params(**dataclasses.asdict(sim.params))
+        for name in ("x", "v", "clock", "first_nonfinite"):
+            wp.copy(getattr(copy.state, name), getattr(sim.state, name))
+        copy.frame = sim.frame
+        return copy
+
+    def _export(self, copy: Simulator, path: Path, frames: int) -> None:
+        from .export import simulate
+
+        def progress(done: int, total: int) -> None:
+            if self._stop.is_set():
+                raise InterruptedError("the viewer closed")
+            if done % 50 == 0:
+                self._say(f"exporting {path}: {done}/{total} frames")
+
+        start = copy.time
+        try:
+            stats = simulate(copy, frames, out=path, progress=progress)
+        except (ParamError, SimulationError, InterruptedError, OSError) as e:
+            self._say(f"not exported: {e}", error=True)
+            return
+        self._say(f"wrote {stats.path}: {frames + 1} frames from t = {start:g} s")
+
+    # --- the simulation and drawing loop -----------------------------------------------------
+
+    def _loop(self) -> None:
+        period = 1.0 / self.fps
+        next_tick = time.monotonic()
+        while not self._stop.wait(max(0.0, next_tick - time.monotonic())):
+            next_tick = max(next_tick + period, time.monotonic())
+            try:
+                self._tick()
+            except Exception as e:  # noqa: BLE001 -- keep serving; say what went wrong and pause
+                self._set_running(False)
+                self._say(f"paused: {type(e).__name__}: {e}", error=True)
+
+    def _tick(self) -> None:
+        with self._lock:
+            now = time.monotonic()
+            stepped = 0
+            if self.running:
+                # real time: one frame per frame_dt of wall time, at most a tenth of a second per tick
+                cap = max(1, round(0.1 / self.sim.scene.frame_dt))
+                self._owed = min(self._owed + (now - self._last_tick) / self.sim.scene.frame_dt, cap)
+                stepped = int(self._owed)
+                if stepped:
+                    self._owed -= stepped
+                    self.sim.step(stepped)
+            self._last_tick = now
+            sent = self._draw(force=stepped > 0 or self._dirty)
+            self._dirty = False
+            if self.running:
+                self._window[1] += stepped
+                self._window[2] += sent
+                elapsed = now - self._window[0]
+                if elapsed >= 1.0:
+                    self.sim_fps.value = round(self._window[1] / elapsed, 1)
+                    self.display_fps.value = round(self._window[2] / elapsed, 1)
+                    self._window = [now, 0, 0]
+
+    def _reset_counters(self) -> None:
+        self._window = [time.monotonic(), 0, 0]
+        self.sim_fps.value = self.display_fps.value = 0.0
+
+    def _draw(self, force: bool) -> int:
+        """Draw for every browser whose view changed (or all, with ``force``); 1 if any was drawn."""
+        mode = "wireframe" if self.wireframe.value else "textured" if self.sim.scene.textured else "cloth"
+        drawn = 0
+        clients = self.server.get_clients()
+        for client_id in set(self._drawn) - set(clients):
+            del self._drawn[client_id]
+        for client_id, client in clients.items():
+            cam = client.camera
+            key = (cam.update_timestamp, cam.image_width, cam.image_height)
+            if not force and self._drawn.get(client_id) == key or cam.image_height <= 0:
+                continue
+            height = min(self.resolution, cam.image_height)
+            width = max(1, min(16384, round(height * cam.aspect)))
+            renderer = self._renderer(width, height, mode)
+            renderer.camera = self._camera(cam)
+            client.scene.set_background_image(renderer.render(), format="jpeg", jpeg_quality=85)
+            self._drawn[client_id] = key
+            drawn = 1
+        return drawn
+
+    def _renderer(self, width: int, height: int, mode: str):
+        from .render import Renderer
+        from .textures import N_FLAME_TEXTURES, cloth_texture_path, load_texture
+
+        key = (width, height, mode)
+        if key not in self._renderers:
+            if len(self._renderers) > 4:
+                self._renderers.clear()
+            if mode not in self._textures:
+                paths = [cloth_texture_path()] if mode == "cloth" else range(N_FLAME_TEXTURES)
+                self._textures[mode] = [load_texture(p) for p in paths]
+            self._renderers[key] = Renderer(self.sim, width, height, mode=mode, textures=self._textures[mode])
+        return self._renderers[key]
+
+    def _camera(self, cam):
+        """The rasteriser's camera for a browser's view (viser's camera looks along +Z, -Y up)."""
+        from .render import Camera
+
+        rotation = self._viser.transforms.SO3(np.asarray(cam.wxyz)).as_matrix()
+        position = np.asarray(cam.position, dtype=np.float64)
+        distance = max(float(np.linalg.norm(np.asarray(cam.look_at) - position)), 1e-3)
+        return Camera(position=position, target=position + rotation[:, 2] * distance, up=-rotation[:, 1],
+                      fov_y_degrees=math.degrees(cam.fov), near=max(float(cam.near), 1e-3))
+
+    def _on_connect(self, client) -> None:
+        with self._lock:
+            self._frame_cameras([client])
+
+    def _frame_cameras(self, clients=None) -> None:
+        """Point the browsers' cameras (and the initial one) at the whole scene."""
+        from .render import DEFAULT_FOV, Camera
+
+        camera = Camera.for_scene(self.sim.scene, 16.0 / 9.0)
+        initial = self.server.initial_camera
+        initial.fov = math.radians(DEFAULT_FOV)
+        initial.position, initial.look_at = camera.position, camera.target
+        for client in self.server.get_clients().values() if clients is None else clients:
+            with client.atomic():
+                client.camera.fov = math.radians(DEFAULT_FOV)
+                client.camera.up_direction = (0.0, 1.0, 0.0)
+                client.camera.position = camera.position
+                client.camera.look_at = camera.target
+        self._dirty = True
