@@ -4,7 +4,15 @@ Kernels are pure functions of their arguments, inputs first and outputs last. La
 ``(model, state, ...)`` and launch with explicit inputs, outputs and device.
 """
 
-from .integrate import advance_clock, integrate_points, launch_advance_clock, launch_integrate_points
+from .collide import collide_points, launch_collide_points
+from .heat import launch_update_heat, update_heat
+from .integrate import (
+    advance_clock,
+    integrate_points,
+    integrate_points_heat,
+    launch_advance_clock,
+    launch_integrate_points,
+)
 from .raster import (
     draw_lines,
     launch_draw_lines,
@@ -21,10 +29,13 @@ from .springs import eval_spring_forces, launch_eval_spring_forces
 
 __all__ = [
     "advance_clock",
+    "collide_points",
     "draw_lines",
     "eval_spring_forces",
     "integrate_points",
+    "integrate_points_heat",
     "launch_advance_clock",
+    "launch_collide_points",
     "launch_draw_lines",
     "launch_eval_spring_forces",
     "launch_integrate_points",
@@ -32,8 +43,10 @@ __all__ = [
     "launch_rasterize_triangles",
     "launch_resolve_blended",
     "launch_resolve_colour",
+    "launch_update_heat",
     "project_points",
     "rasterize_triangles",
     "resolve_blended",
     "resolve_colour",
+    "update_heat",
 ]

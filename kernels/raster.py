@@ -124,6 +124,9 @@ def rasterize_triangles(
     near: float,
     depth_ref: float,
     stage: int,
+    tint: wp.array2d(dtype=wp.vec4),
+    use_tint: int,
+    depth_test: int,
     accum: wp.array2d(dtype=wp.vec4),
     reveal: wp.array2d(dtype=float),
     glow: wp.array2d(dtype=wp.vec3),
@@ -146,6 +149,10 @@ def rasterize_triangles(
       every run.
     * ``STAGE_SHADE``: the fragment whose id was picked writes its texel, as straight RGBA, into
       ``colour``.
+
+    With ``use_tint``, each texel is multiplied by the per-point ``tint`` (rgb, alpha factor),
+    interpolated perspective-correctly (the heat tint). With ``depth_test``, blended fragments
+    behind ``depth`` (the ground) are dropped.
     """
     flame, t = wp.tid()
     tri = triangles[t]
@@ -180,6 +187,13 @@ def rasterize_triangles(
     uv0 = uvs[i0] * iz0
     uv1 = uvs[i1] * iz1
     uv2 = uvs[i2] * iz2
+    t0 = wp.vec4(1.0)
+    t1 = wp.vec4(1.0)
+    t2 = wp.vec4(1.0)
+    if use_tint != 0:
+        t0 = tint[flame, i0] * iz0
+        t1 = tint[flame, i1] * iz1
+        t2 = tint[flame, i2] * iz2
     info = texture_info[flame_texture[flame]]
     frag_id = flame * triangles.shape[0] + t
     for row in range(y_lo, y_hi + 1):
@@ -203,9 +217,13 @@ def rasterize_triangles(
                 else:
                     uv = (b0 * uv0 + b1 * uv1 + b2 * uv2) * z
                     texel = sample_texture(texels, info, uv)
+                    if use_tint != 0:
+                        k = (b0 * t0 + b1 * t1 + b2 * t2) * z
+                        texel = wp.vec4(texel[0] * k[0] * k[3], texel[1] * k[1] * k[3], texel[2] * k[2] * k[3],
+                                        texel[3] * k[3])
                     a = texel[3]
                     if stage == STAGE_BLEND:
-                        if a > 0.0:
+                        if a > 0.0 and (depth_test == 0 or z <= depth[row, col]):
                             weight = wp.clamp(wp.pow(depth_ref / z, 4.0), 0.01, 3000.0)
                             wp.atomic_add(accum, row, col, texel * weight)
                             wp.atomic_add(reveal, row, col, wp.log(wp.max(1.0 - a, _MIN_REVEAL)))
@@ -308,15 +326,35 @@ def resolve_blended(
     background: wp.vec3,
     glow_gain: float,
     channels: int,
+    ground: wp.array2d(dtype=wp.vec4),
+    use_ground: int,
     image: wp.array(dtype=wp.uint8),
 ):
     """Composite the blended fragments of each pixel into bytes.
 
     One thread per pixel. With coverage ``c = 1 - exp(reveal)`` and mean colour
     ``m = accum.rgb / accum.a``: three channels give ``m c + background (1 - c) + glow_gain glow``;
-    four give straight RGBA over nothing, ``(m + glow_gain glow / c, c)``.
+    four give straight RGBA over nothing, ``(m + glow_gain glow / c, c)``. With ``use_ground``,
+    the ground's RGBA lies between the fragments and the background (or nothing).
     """
     row, col = wp.tid()
+    if use_ground != 0:
+        g = ground[row, col]
+        acc = accum[row, col]
+        mean = wp.vec3(0.0)
+        if acc[3] > 0.0:
+            mean = wp.vec3(acc[0], acc[1], acc[2]) / acc[3]
+        cover = 1.0 - wp.exp(reveal[row, col])
+        under = wp.vec3(g[0], g[1], g[2]) * g[3]
+        premultiplied = mean * cover + under * (1.0 - cover) + glow[row, col] * glow_gain
+        alpha = cover + g[3] * (1.0 - cover)
+        rgb = premultiplied + background * (1.0 - alpha)
+        if channels == 4:
+            rgb = wp.vec3(0.0)
+            if alpha > 0.0:
+                rgb = premultiplied / alpha
+        store_pixel(image, row * accum.shape[1] + col, channels, rgb, alpha)
+        return
     acc = accum[row, col]
     mean = wp.vec3(0.0)
     if acc[3] > 0.0:
@@ -336,15 +374,43 @@ def resolve_colour(
     colour: wp.array2d(dtype=wp.vec4),
     background: wp.vec3,
     channels: int,
+    ground: wp.array2d(dtype=wp.vec4),
+    use_ground: int,
     image: wp.array(dtype=wp.uint8),
 ):
-    """Composite a straight-RGBA colour buffer over the background (three channels) or not (four)."""
+    """Composite a straight-RGBA colour buffer over the background (three channels) or not (four).
+
+    With ``use_ground``, over the ground's RGBA first.
+    """
     row, col = wp.tid()
+    if use_ground != 0:
+        c = colour[row, col]
+        g = ground[row, col]
+        premultiplied = wp.vec3(c[0], c[1], c[2]) * c[3] + wp.vec3(g[0], g[1], g[2]) * (g[3] * (1.0 - c[3]))
+        alpha = c[3] + g[3] * (1.0 - c[3])
+        rgb = premultiplied + background * (1.0 - alpha)
+        if channels == 4:
+            rgb = wp.vec3(0.0)
+            if alpha > 0.0:
+                rgb = premultiplied / alpha
+        store_pixel(image, row * colour.shape[1] + col, channels, rgb, alpha)
+        return
     c = colour[row, col]
     rgb = wp.vec3(c[0], c[1], c[2])
     if channels == 3:
         rgb = rgb * c[3] + background * (1.0 - c[3])
     store_pixel(image, row * colour.shape[1] + col, channels, rgb, c[3])
+
+
+_EMPTY: dict = {}
+
+
+def _empty_vec4(device) -> wp.array:
+    """A (1, 1) vec4 placeholder for an unused input, one per device."""
+    key = str(device)
+    if key not in _EMPTY:
+        _EMPTY[key] = wp.zeros((1, 1), dtype=wp.vec4, device=device)
+    return _EMPTY[key]
 
 
 def launch_project_points(model, x, rel_offsets, camera, width: int, height: int, screen) -> None:
@@ -369,13 +435,21 @@ def launch_project_points(model, x, rel_offsets, camera, width: int, height: int
 
 
 def launch_rasterize_triangles(model, screen, triangles, uvs, flame_texture, texture_info, texels, width, height,
-                               near, depth_ref, stage, accum, reveal, glow, depth, fragment, colour) -> None:
-    """Run one :func:`rasterize_triangles` stage over every triangle of every flame."""
+                               near, depth_ref, stage, accum, reveal, glow, depth, fragment, colour, tint=None,
+                               depth_test=False) -> None:
+    """Run one :func:`rasterize_triangles` stage over every triangle of every flame.
+
+    ``tint``: optional ``(n_flames, n_points)`` vec4 heat tint; ``depth_test``: blended fragments
+    test against ``depth``.
+    """
+    use_tint = tint is not None
+    if tint is None:
+        tint = _empty_vec4(model.device)
     wp.launch(
         rasterize_triangles,
         dim=(model.n_flames, triangles.shape[0]),
         inputs=[screen, triangles, uvs, flame_texture, texture_info, texels, width, height, float(near),
-                float(depth_ref), stage],
+                float(depth_ref), stage, tint, int(use_tint), int(depth_test)],
         outputs=[accum, reveal, glow, depth, fragment, colour],
         device=model.device,
     )
@@ -392,23 +466,30 @@ def launch_draw_lines(model, screen, edges, width, height, near, line_colour, co
     )
 
 
-def launch_resolve_blended(model, accum, reveal, glow, background, glow_gain, channels, image) -> None:
-    """Turn the blend buffers into image bytes."""
+def launch_resolve_blended(model, accum, reveal, glow, background, glow_gain, channels, image, ground=None) -> None:
+    """Turn the blend buffers into image bytes, over ``ground`` (RGBA per pixel) if given."""
+    use_ground = ground is not None
+    if ground is None:
+        ground = _empty_vec4(model.device)
     wp.launch(
         resolve_blended,
         dim=accum.shape,
-        inputs=[accum, reveal, glow, wp.vec3(*map(float, background)), float(glow_gain), channels],
+        inputs=[accum, reveal, glow, wp.vec3(*map(float, background)), float(glow_gain), channels, ground,
+                int(use_ground)],
         outputs=[image],
         device=model.device,
     )
 
 
-def launch_resolve_colour(model, colour, background, channels, image) -> None:
-    """Turn a colour buffer into image bytes."""
+def launch_resolve_colour(model, colour, background, channels, image, ground=None) -> None:
+    """Turn a colour buffer into image bytes, over ``ground`` (RGBA per pixel) if given."""
+    use_ground = ground is not None
+    if ground is None:
+        ground = _empty_vec4(model.device)
     wp.launch(
         resolve_colour,
         dim=colour.shape,
-        inputs=[colour, wp.vec3(*map(float, background)), channels],
+        inputs=[colour, wp.vec3(*map(float, background)), channels, ground, int(use_ground)],
         outputs=[image],
         device=model.device,
     )

@@ -19,7 +19,7 @@ _checkout = _Path(__file__).resolve().parent.parent
 if not (_Path(__file__).parent / "kernels").is_dir() and (_checkout / "kernels" / "__init__.py").is_file():
     __path__.append(str(_checkout))
 
-from .params import Cloth, FlameParams, ParamError
+from .params import Cloth, Collider, FlameParams, ParamError
 from .reference import NumpySimulator
 from .scene import Scene, builtin_scenes
 from .simulator import SimulationError, Simulator, resolve_device
@@ -32,6 +32,7 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 
 __all__ = [
     "Cloth",
+    "Collider",
     "FlameParams",
     "NumpySimulator",
     "ParamError",

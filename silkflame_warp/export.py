@@ -13,7 +13,7 @@ from .npz import NpzWriter
 from .params import ParamError
 from .simulator import Simulator
 
-__all__ = ["OUTPUT_SUFFIXES", "RunStats", "open_writer", "simulate"]
+__all__ = ["OUTPUT_SUFFIXES", "RunStats", "open_writer", "simulate", "write_frame"]
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
 OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
@@ -23,8 +23,9 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     """A writer for ``frames`` frames of ``sim``, the first being its current frame.
 
     The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`. USD files take the
-    scene's look (textures, textured, sequencing) and, with ``clip_frames``, store their time
-    samples in value clips of that many frames (:class:`~silkflame_warp.usd.UsdWriter`).
+    scene's look (textures, textured, sequencing, lights), its heat and its colliders and, with
+    ``clip_frames``, store their time samples in value clips of that many frames
+    (:class:`~silkflame_warp.usd.UsdWriter`). Frames go in through :func:`write_frame`.
 
     Raises:
         ParamError: Unknown suffix, or the file cannot be written.
@@ -36,11 +37,27 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
         from .usd import UsdWriter
 
         return UsdWriter(path, model.topology, model.offsets, textures=scene.textures, frame_dt=scene.frame_dt,
-                         sequencing=scene.sequencing, textured=scene.textured, clip_frames=clip_frames)
+                         sequencing=scene.sequencing, textured=scene.textured, clip_frames=clip_frames,
+                         lights=scene.lights, light_intensity=scene.light_intensity,
+                         heat_base=model.params["heat_base"] if scene.heat else None,
+                         colliders=[c.type for c in scene.colliders])
     if suffix == ".npz":
         return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
                          start_frame=sim.frame)
     raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; use one of: {', '.join(OUTPUT_SUFFIXES)}")
+
+
+def write_frame(writer, sim: Simulator, velocities: bool = False) -> None:
+    """Write ``sim``'s current frame: positions, and for USD its temperatures and colliders."""
+    from .npz import NpzWriter
+
+    v = sim.velocities() if velocities else None
+    if isinstance(writer, NpzWriter):
+        writer.write(sim.positions(local=True), v)
+        return
+    scene = sim.scene
+    writer.write(sim.positions(local=True), v, temperatures=sim.temperatures() if scene.heat else None,
+                 colliders=sim.collider_geometry() if scene.colliders else None)
 
 
 @dataclass(frozen=True)
@@ -105,7 +122,7 @@ def simulate(
     try:
         if writer:
             start = time.perf_counter()
-            writer.write(sim.positions(local=True), sim.velocities() if velocities else None)
+            write_frame(writer, sim, velocities)
             output_seconds += time.perf_counter() - start
         done = 0
         while done < frames:
@@ -116,7 +133,7 @@ def simulate(
             sim_seconds += time.perf_counter() - start
             if writer:
                 start = time.perf_counter()
-                writer.write(sim.positions(local=True), sim.velocities() if velocities else None)
+                write_frame(writer, sim, velocities)
                 output_seconds += time.perf_counter() - start
             done += n
             if progress:

@@ -28,6 +28,8 @@ class State:
         x: ``(n_flames, n_points)`` vec3 positions in each flame's local frame, metres.
         v: ``(n_flames, n_points)`` vec3 velocities, m/s.
         f: ``(n_flames, n_points)`` vec3 force accumulator, newtons.
+        temperature: ``(n_flames, n_points)`` float32 temperature above the surrounding air,
+            kelvins (heat model; stays zero when the scene's heat is off).
         clock: ``(1,)`` int64 number of steps taken since the last reset.
         first_nonfinite: ``(n_flames,)`` int64 first step at which a flame's position was not finite;
             ``NO_STEP`` while all is well.
@@ -38,6 +40,7 @@ class State:
     x: wp.array
     v: wp.array
     f: wp.array
+    temperature: wp.array
     clock: wp.array
     first_nonfinite: wp.array
 
@@ -65,6 +68,14 @@ class Model:
         buoyancy: ``(n_flames,)`` float32 upward force per point, N.
         wind: ``(n_flames,)`` vec3 wind force per point while on, N.
         wind_on, wind_off, phase: ``(n_flames,)`` float32 wind schedule, seconds.
+        friction: ``(n_flames,)`` float32 collider friction coefficient.
+        heat_base, heat_rise, cooling, cooling_height, heat_gain: ``(n_flames,)`` float32 heat
+            model parameters (:class:`~silkflame_warp.FlameParams`).
+        offsets_device: ``(n_flames,)`` vec3d flame offsets on the device, for collider contact.
+        n_colliders: Number of colliders (fixed for the model's life).
+        collider_a, collider_b: ``(n_colliders,)`` vec3d world segment ends (a = b: a sphere).
+        collider_radius: ``(n_colliders,)`` float32 radii, metres.
+        collider_va, collider_vb: ``(n_colliders,)`` vec3 world velocities of the ends, m/s.
     """
 
     def __init__(self, scene: Scene, device: wp.context.Device):
@@ -90,6 +101,19 @@ class Model:
             self.wind_on = wp.empty(n, dtype=float)
             self.wind_off = wp.empty(n, dtype=float)
             self.phase = wp.empty(n, dtype=float)
+            self.friction = wp.empty(n, dtype=float)
+            self.heat_base = wp.empty(n, dtype=float)
+            self.heat_rise = wp.empty(n, dtype=float)
+            self.cooling = wp.empty(n, dtype=float)
+            self.cooling_height = wp.empty(n, dtype=float)
+            self.heat_gain = wp.empty(n, dtype=float)
+            self.offsets_device = wp.array(self.offsets, dtype=wp.vec3d)
+            self.n_colliders = c = len(scene.colliders)
+            self.collider_a = wp.zeros(c, dtype=wp.vec3d)
+            self.collider_b = wp.zeros(c, dtype=wp.vec3d)
+            self.collider_radius = wp.zeros(c, dtype=float)
+            self.collider_va = wp.zeros(c, dtype=wp.vec3)
+            self.collider_vb = wp.zeros(c, dtype=wp.vec3)
         self.params: dict[str, np.ndarray] = {}
         self.set_params(scene.params)
 
@@ -109,7 +133,19 @@ class Model:
         self.wind_on.assign(p["wind_on"])
         self.wind_off.assign(p["wind_off"])
         self.phase.assign(p["phase"])
+        for name in ("friction", "heat_base", "heat_rise", "cooling", "cooling_height", "heat_gain"):
+            getattr(self, name).assign(p[name])
         self.params = p
+
+    def set_colliders(self, a: np.ndarray, b: np.ndarray, radius: np.ndarray, va: np.ndarray,
+                      vb: np.ndarray) -> None:
+        """Write collider geometry and end velocities (world space, float64) into the device arrays in place."""
+        if self.n_colliders:
+            self.collider_a.assign(a)
+            self.collider_b.assign(b)
+            self.collider_radius.assign(radius)
+            self.collider_va.assign(va.astype(np.float32))
+            self.collider_vb.assign(vb.astype(np.float32))
 
     def state(self) -> State:
         """Allocate a new state at rest: every flame at the cloth's rest pose, velocities zero."""
@@ -118,6 +154,7 @@ class Model:
                 x=wp.empty((self.n_flames, self.n_points), dtype=wp.vec3),
                 v=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
                 f=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
+                temperature=wp.zeros((self.n_flames, self.n_points), dtype=float),
                 clock=wp.zeros(1, dtype=wp.int64),
                 first_nonfinite=wp.empty(self.n_flames, dtype=wp.int64),
             )
@@ -130,5 +167,10 @@ class Model:
         state.x.assign(np.broadcast_to(rest, (self.n_flames, *rest.shape)))
         state.v.zero_()
         state.f.zero_()
+        state.temperature.zero_()
+        if self.scene.heat:  # the base row starts at its injection temperature, the rest cold
+            t = np.zeros((self.n_flames, self.n_points), np.float32)
+            t[:, self.topology.pinned] = self.params["heat_base"][:, None]
+            state.temperature.assign(t)
         state.clock.zero_()
         state.first_nonfinite.fill_(State.NO_STEP)

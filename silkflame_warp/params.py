@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Cloth", "FlameParams", "ParamError"]
+__all__ = ["COLLIDER_TYPES", "Cloth", "Collider", "FlameParams", "ParamError"]
 
 
 class ParamError(ValueError):
@@ -92,6 +92,15 @@ class FlameParams:
         wind_on: Seconds the wind impulse stays on, >= 0.
         wind_off: Seconds it then stays off, >= 0. ``wind_on + wind_off`` must be > 0.
         phase: Offset of this flame's wind schedule, seconds; desynchronises flames.
+        friction: Coulomb friction coefficient between the cloth and colliders, >= 0.
+        heat_base: Heat model (``Scene.heat``): temperature held at the base row, kelvins above
+            the surrounding air, > 0.
+        heat_rise: Rate at which each point relaxes toward the temperature of the point below it
+            (heat carried up the cloth's columns), 1/s, >= 0.
+        cooling: Cooling rate with time, 1/s, >= 0. ``(heat_rise + cooling) * dt`` must be <= 1.
+        cooling_height: Extra cooling per metre of height above the base, 1/(s m), >= 0.
+        heat_gain: How much heat adds to buoyancy: a point at the base temperature feels
+            ``buoyancy * (1 + heat_gain)``, a cold one ``buoyancy``; >= 0.
     """
 
     stiffness: Any = 100.0
@@ -105,6 +114,12 @@ class FlameParams:
     wind_on: Any = 1.0
     wind_off: Any = 5.0
     phase: Any = 0.0
+    friction: Any = 0.5
+    heat_base: Any = 1500.0
+    heat_rise: Any = 8.0
+    cooling: Any = 0.6
+    cooling_height: Any = 0.05
+    heat_gain: Any = 0.5
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -146,6 +161,12 @@ _RANGES: dict[str, tuple[float, bool]] = {
     "wind_on": (0.0, True),
     "wind_off": (0.0, True),
     "phase": (-math.inf, True),
+    "friction": (0.0, True),
+    "heat_base": (0.0, False),
+    "heat_rise": (0.0, True),
+    "cooling": (0.0, True),
+    "cooling_height": (0.0, True),
+    "heat_gain": (0.0, True),
 }
 VECTOR_FIELDS = frozenset({"wind"})
 
@@ -179,3 +200,80 @@ def _broadcast(name: str, value: Any, n_flames: int, cloth: Cloth) -> np.ndarray
         allowed = "a finite number" if lower == -math.inf else f"{'>=' if inclusive else '>'} {lower:g}"
         raise ParamError(f"{name} = {bad} for flame {index}: must be {allowed}")
     return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+COLLIDER_TYPES = ("sphere", "capsule")
+"""Shapes a :class:`Collider` can take."""
+
+
+@dataclass(frozen=True, eq=False)
+class Collider:
+    """A sphere or capsule, in world space, that the cloth of every flame stays out of.
+
+    A capsule is every point within ``radius`` of the segment ``a``..``b``; a sphere is the
+    capsule with ``a == b == center``. ``path`` animates it: keys ``[t, dx, dy, dz]`` (seconds,
+    metres) with increasing ``t`` give a translation added to the geometry, linearly
+    interpolated and held before the first key and after the last. Colliders without a path
+    stay where they are unless moved with :meth:`silkflame_warp.Simulator.move_collider`.
+
+    Attributes:
+        type: ``"sphere"`` or ``"capsule"``.
+        radius: Metres, > 0.
+        center: Sphere centre, a 3-vector (spheres only).
+        a, b: Capsule segment ends, 3-vectors (capsules only).
+        path: Optional ``(n_keys, 4)`` keys, as above.
+    """
+
+    type: str = "sphere"
+    radius: float = 1.0
+    center: Any = None
+    a: Any = None
+    b: Any = None
+    path: Any = None
+
+    def __post_init__(self) -> None:
+        if self.type not in COLLIDER_TYPES:
+            raise ParamError(f"type = {self.type!r}: must be one of {', '.join(COLLIDER_TYPES)}")
+        if not _is_real(self.radius) or not (0.0 < float(self.radius) < math.inf):
+            raise ParamError(f"radius = {self.radius!r}: must be a finite distance > 0 (metres)")
+        need, other = (("center",), ("a", "b")) if self.type == "sphere" else (("a", "b"), ("center",))
+        for name in other:
+            if getattr(self, name) is not None:
+                raise ParamError(f"{name}: a {self.type} takes {' and '.join(need)}, not {name}")
+        for name in need:
+            object.__setattr__(self, name, _point(name, getattr(self, name)))
+        if self.path is not None:
+            try:
+                keys = np.asarray(self.path, dtype=np.float64)
+            except (TypeError, ValueError):
+                keys = np.zeros((0, 0))
+            if keys.ndim != 2 or keys.shape[1] != 4 or len(keys) == 0 or not np.isfinite(keys).all():
+                raise ParamError(f"path = {self.path!r}: must be a list of [t, dx, dy, dz] keys of finite numbers")
+            if (np.diff(keys[:, 0]) <= 0.0).any():
+                raise ParamError(f"path: key times {keys[:, 0].tolist()} must increase")
+            keys.setflags(write=False)
+            object.__setattr__(self, "path", keys)
+
+    @property
+    def ends(self) -> tuple[np.ndarray, np.ndarray]:
+        """The segment ``(a, b)`` without the path's translation; ``(center, center)`` for a sphere."""
+        if self.type == "sphere":
+            return self.center, self.center
+        return self.a, self.b
+
+    def translation(self, t: float) -> np.ndarray:
+        """The path's translation at time ``t`` seconds, float64 metres (zero without a path)."""
+        if self.path is None:
+            return np.zeros(3)
+        return np.array([np.interp(t, self.path[:, 0], self.path[:, k]) for k in (1, 2, 3)])
+
+
+def _point(name: str, value: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if arr.shape != (3,) or not np.isfinite(arr).all():
+        raise ParamError(f"{name} = {value!r}: must be three finite numbers (metres)")
+    arr.setflags(write=False)
+    return arr

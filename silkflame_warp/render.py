@@ -32,6 +32,16 @@ wireframe modes are exact there too.
 Colours are blended as stored in the textures (display-referred sRGB values), like the original
 program's fixed-function blending. Texture sequencing (``scene.sequencing``) is not reproduced:
 each flame shows its scene texture.
+
+With the scene's heat model, textured mode multiplies each texel by the heat tint of the
+temperatures around it and its alpha by their opacity factor (:mod:`silkflame_warp.lights`).
+With ``ground`` (default: the scene's ``[look] ground``), an opaque ground plane at Y = 0 is
+drawn first, lit by every flame's light (the rule of :mod:`silkflame_warp.lights`, a sphere light
+at the flame's centroid with inverse-square falloff; see
+:func:`~silkflame_warp.kernels.lights.shade_ground`), and the flames are drawn over it, hidden
+where they are below it. Without the scene's lights the ground has only its ambient light. The
+scene's colliders are drawn the same way, opaque and lit by the flames, where the simulator has
+them now.
 """
 
 from __future__ import annotations
@@ -58,6 +68,8 @@ from .kernels.raster import (
     launch_resolve_blended,
     launch_resolve_colour,
 )
+from .kernels.lights import launch_flame_lights, launch_heat_tints, launch_shade_ground
+from .lights import light_radius, texture_colours
 from .model import Model
 from .params import ParamError
 from .scene import Scene
@@ -84,6 +96,10 @@ DEFAULT_FOV = 40.0
 """Vertical field of view of the default framing, degrees."""
 DEFAULT_VIEW = (0.0, 0.35, 1.0)
 """Direction from the flames to the default camera: in front (+Z) and a little above."""
+GROUND_ALBEDO = (0.55, 0.5, 0.45)
+"""Colour of the ground plane under white light."""
+GROUND_AMBIENT = 0.04
+"""Light that reaches the ground from everywhere, besides the flames."""
 IMAGE_SUFFIXES = (".png", ".gif", ".mp4")
 """Files :func:`write_images` writes."""
 
@@ -266,6 +282,7 @@ class Renderer:
         textures: Images to draw instead of the packaged ones, each ``(H, W, 3 or 4)`` uint8, row
             0 the top (v = 1). Textured mode indexes them with the scene's per-flame texture
             numbers; cloth mode draws the first on every flame.
+        ground: Draw the ground plane lit by the flames; default: the scene's ``ground``.
 
     Example:
         >>> sim = Simulator(Scene.load("torch"), device="cpu")
@@ -277,7 +294,7 @@ class Renderer:
     def __init__(self, sim_or_model: Simulator | Model, width: int = 640, height: int = 360,
                  camera: Camera | None = None, mode: str | None = None, glow: bool | float = False,
                  background: Sequence[float] = DEFAULT_BACKGROUND, alpha: bool = False,
-                 textures: Sequence[np.ndarray] | None = None):
+                 textures: Sequence[np.ndarray] | None = None, ground: bool | None = None):
         if isinstance(sim_or_model, Simulator):
             self.sim, self.model = sim_or_model, sim_or_model.model
         elif isinstance(sim_or_model, Model):
@@ -297,6 +314,11 @@ class Renderer:
         bg = np.asarray(background, dtype=np.float64)
         if bg.shape != (3,) or not ((bg >= 0.0) & (bg <= 1.0)).all():
             raise ParamError(f"background = {background!r}: must be three numbers in 0..1")
+        ground = scene.ground if ground is None else ground
+        if not isinstance(ground, (bool, np.bool_)):
+            raise ParamError(f"ground = {ground!r}: must be True or False")
+        self.ground = bool(ground)
+        self._backdrop = self.ground or bool(scene.colliders)  # drawn before the flames
         self.width, self.height, self.mode = int(width), int(height), mode
         self.glow, self.background, self.channels = glow, tuple(bg), 4 if alpha else 3
         device = self.device = self.model.device
@@ -322,6 +344,8 @@ class Renderer:
         h, w = self.height, self.width
         blend, opaque = mode == "textured", mode == "cloth"
         full, one = (h, w), (1, 1)
+        self._tinted = blend and scene.heat
+        n = self.model.n_flames
         with wp.ScopedDevice(device):
             self._triangles = wp.array(tris.astype(np.int32), dtype=wp.vec3i)
             self._edges = wp.array(edges.astype(np.int32), dtype=wp.vec2i)
@@ -333,7 +357,18 @@ class Renderer:
             self._accum = wp.zeros(full if blend else one, dtype=wp.vec4)
             self._reveal = wp.zeros(full if blend else one, dtype=float)
             self._glow = wp.zeros(full if blend else one, dtype=wp.vec3)
-            self._depth = wp.zeros(full if opaque else one, dtype=float)
+            self._depth = wp.zeros(full if opaque or self._backdrop else one, dtype=float)
+            c = max(len(scene.colliders), 1)
+            self._collider_a = wp.zeros(c, dtype=wp.vec3)
+            self._collider_b = wp.zeros(c, dtype=wp.vec3)
+            self._collider_radius = wp.zeros(c, dtype=float)
+            self._tint = wp.zeros((n, self.model.n_points) if self._tinted else one, dtype=wp.vec4)
+            self._ground = wp.zeros(full if self._backdrop else one, dtype=wp.vec4)
+            self._light_position = wp.zeros(n, dtype=wp.vec3)
+            self._light_rgb = wp.zeros(n, dtype=wp.vec3)
+            self._light_colour = wp.array(texture_colours(scene.textures).astype(np.float32), dtype=wp.vec3)
+            self._still = wp.zeros((n, self.model.n_points), dtype=wp.vec3) if self.sim is None else None
+            self._cold = wp.zeros((n, self.model.n_points), dtype=float) if self.sim is None else None
             self._fragment = wp.zeros(full if opaque else one, dtype=wp.int32)
             self._colour = wp.zeros(one if blend else full, dtype=wp.vec4)
             self._image = wp.empty(h * w * self.channels, dtype=wp.uint8)
@@ -352,12 +387,25 @@ class Renderer:
         # offset - eye in float64, then float32: precision does not depend on the layout's size
         self._rel_offsets.assign((self.model.offsets - np.asarray(camera.position)).astype(np.float32))
 
-    def render(self, state_x: wp.array | None = None) -> np.ndarray:
+    def _place_colliders(self) -> None:
+        """Colliders where the simulator has them now (a Model's: at t = 0), relative to the eye."""
+        a, b, r = _collider_geometry_of(self)
+        eye = np.asarray(self._camera.position)
+        self._collider_a.assign((a - eye).astype(np.float32))
+        self._collider_b.assign((b - eye).astype(np.float32))
+        self._collider_radius.assign(r.astype(np.float32))
+
+    def render(self, state_x: wp.array | None = None, state_v: wp.array | None = None,
+               temperature: wp.array | None = None) -> np.ndarray:
         """Draw one image.
 
         Args:
             state_x: ``(n_flames, n_points)`` vec3 local positions on the model's device, such as
                 ``sim.state.x``; default: the simulator's current positions.
+            state_v: Matching velocities, for the flame lights; default: the simulator's (a
+                renderer made from a Model: at rest).
+            temperature: ``(n_flames, n_points)`` float temperatures, for the heat tint and the
+                lights; default: the simulator's (from a Model: cold).
 
         Returns:
             ``(height, width, 3)`` uint8 RGB, row 0 the top, or ``(height, width, 4)`` RGBA when
@@ -376,8 +424,29 @@ class Renderer:
                 or state_x.shape != (model.n_flames, model.n_points) or state_x.device != self.device:
             raise ParamError(f"state_x must be a ({model.n_flames}, {model.n_points}) vec3 Warp array on "
                              f"{self.device.alias}")
+        if state_v is None:
+            state_v = self.sim.state.v if self.sim is not None and state_x is self.sim.state.x else self._still
+            if state_v is None:
+                state_v = wp.zeros_like(state_x)
+        if temperature is None:
+            temperature = self.sim.state.temperature if self.sim is not None else self._cold
         w, h, cam = self.width, self.height, self._camera
+        scene = model.scene
         launch_project_points(model, state_x, self._rel_offsets, cam, w, h, self._screen)
+        if self._tinted:
+            launch_heat_tints(model, temperature, self._tint)
+        ground = self._ground if self._backdrop else None
+        if self._backdrop:
+            if scene.colliders:
+                self._place_colliders()
+            if scene.lights:
+                launch_flame_lights(model, state_x, state_v, temperature, self._light_colour, self._rel_offsets,
+                                    scene.light_intensity, _reference_speed(scene), scene.heat,
+                                    self._light_position, self._light_rgb)
+            launch_shade_ground(model, self._light_position, self._light_rgb, model.n_flames if scene.lights else 0,
+                                light_radius(scene.cloth), self._collider_a, self._collider_b, self._collider_radius,
+                                len(scene.colliders), self.ground, cam, cam.position[1], GROUND_ALBEDO,
+                                GROUND_AMBIENT, self._ground, self._depth)
         stages = ()
         if self.mode == "textured":
             self._accum.zero_()
@@ -385,7 +454,8 @@ class Renderer:
             self._glow.zero_()
             stages = (STAGE_BLEND,)
         elif self.mode == "cloth":
-            self._depth.fill_(math.inf)
+            if not self.ground:
+                self._depth.fill_(math.inf)
             self._fragment.fill_(np.iinfo(np.int32).max)
             self._colour.zero_()
             stages = (STAGE_DEPTH, STAGE_PICK, STAGE_SHADE)
@@ -396,14 +466,27 @@ class Renderer:
             launch_rasterize_triangles(model, self._screen, self._triangles, self._uvs, self._flame_texture,
                                        self._texture_info, self._texels, w, h, cam.near, cam.distance, stage,
                                        self._accum, self._reveal, self._glow, self._depth, self._fragment,
-                                       self._colour)
+                                       self._colour, tint=self._tint if self._tinted else None,
+                                       depth_test=self._backdrop)
         if self.mode == "textured":
             launch_resolve_blended(model, self._accum, self._reveal, self._glow, self.background, self.glow,
-                                   self.channels, self._image)
+                                   self.channels, self._image, ground)
         else:
-            launch_resolve_colour(model, self._colour, self.background, self.channels, self._image)
+            launch_resolve_colour(model, self._colour, self.background, self.channels, self._image, ground)
         image = self._image.numpy().reshape(h, w, self.channels)
         return image.copy() if self.device.is_cpu else image  # on the CPU, numpy() shares the buffer
+
+
+def _collider_geometry_of(renderer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if renderer.sim is not None:
+        return renderer.sim.collider_geometry()
+    geometry = [(*(e + c.translation(0.0) for e in c.ends), c.radius) for c in renderer.model.scene.colliders]
+    return tuple(np.array([g[k] for g in geometry]) for k in range(3))
+
+
+def _reference_speed(scene: Scene) -> float:
+    """The lights' s_ref: the cloth's rest height per second, m/s."""
+    return (scene.cloth.height - 1) * float(scene.cloth.spacing)
 
 
 def check_image_path(path: str | os.PathLike, n_images: int | None = None) -> Path:

@@ -9,6 +9,7 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     frame_dt = 0.01              # seconds per frame, > 0
     substeps = 1                 # integration steps per frame, >= 1
     seed = 0                     # seeds random per-flame values, >= 0
+    heat = false                 # true: the heat model (temperatures, heat-driven buoyancy)
 
     [cloth]                      # silkflame_warp.Cloth fields
     width = 10
@@ -28,6 +29,15 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     textures = [0, 3, 5]         # flame texture per flame (0..7), one for all, or omitted: random
     textured = true              # false: the plain cloth texture instead of flames
     sequencing = false           # true: textures cycle over time, opacity follows the motion
+    lights = true                # false: export no flame lights (and light nothing in previews)
+    light_intensity = 10.0       # intensity of each flame's light, >= 0
+    ground = false               # true: previews draw a ground plane at Y = 0 lit by the flames
+
+    [[colliders]]                # any number of spheres and capsules, world space
+    type = "sphere"              # or "capsule", with a = [x, y, z] and b = [x, y, z]
+    center = [0.0, 5.0, 1.0]
+    radius = 1.5
+    path = [[1.0, -12.0, 0.0, 0.0], [5.0, 12.0, 0.0, 0.0]]   # optional [t, dx, dy, dz] keys
 
 Unknown keys are errors. Scene files shipped with the package are found by name
 (``Scene.load("torch")``); :func:`builtin_scenes` lists them.
@@ -45,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from .params import VECTOR_FIELDS, Cloth, FlameParams, ParamError
+from .params import VECTOR_FIELDS, Cloth, Collider, FlameParams, ParamError
 from .stability import check_stability
 from .topology import Topology
 
@@ -72,6 +82,13 @@ class Scene:
         textured: Draw flame textures; False draws the plain cloth texture instead.
         sequencing: Cycle each flame through the textures over time, with opacity that follows
             the cloth's motion (see :mod:`silkflame_warp.usd`).
+        heat: Simulate each point's temperature (see :mod:`silkflame_warp.kernels.heat`): it
+            adds to buoyancy and tints the flames. False is exactly the plain model.
+        colliders: Spheres and capsules the cloth stays out of (:class:`~silkflame_warp.Collider`).
+        lights: Give each flame a light: a UsdLux.SphereLight in USD, and the light that shines
+            on the preview's ground (see :mod:`silkflame_warp.lights`).
+        light_intensity: Intensity of each flame's light at its brightest, >= 0.
+        ground: Previews draw an opaque ground plane at Y = 0, lit by the flames' lights.
     """
 
     offsets: np.ndarray
@@ -86,6 +103,11 @@ class Scene:
     textures: Any = None
     textured: bool = True
     sequencing: bool = False
+    heat: bool = False
+    colliders: Any = ()
+    lights: bool = True
+    light_intensity: float = 10.0
+    ground: bool = False
 
     def __post_init__(self) -> None:
         offsets = np.asarray(self.offsets, dtype=np.float64)
@@ -100,9 +122,18 @@ class Scene:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < lower:
                 raise ParamError(f"{name} = {value!r}: must be an integer >= {lower}")
-        for name in ("textured", "sequencing"):
+        for name in ("textured", "sequencing", "lights", "ground"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParamError(f"look.{name} = {getattr(self, name)!r}: must be true or false")
+        if not isinstance(self.heat, (bool, np.bool_)):
+            raise ParamError(f"heat = {self.heat!r}: must be true or false")
+        intensity = self.light_intensity
+        if isinstance(intensity, bool) or not isinstance(intensity, (int, float)) or not 0.0 <= intensity < math.inf:
+            raise ParamError(f"look.light_intensity = {intensity!r}: must be a finite number >= 0")
+        colliders = list(self.colliders) if isinstance(self.colliders, (list, tuple)) else None
+        if colliders is None or not all(isinstance(c, Collider) for c in colliders):
+            raise ParamError(f"colliders = {self.colliders!r}: must be a list of Collider")
+        self.colliders = tuple(colliders)
         self.textures = _resolve_textures(self.textures, self.n_flames, self.seed)
         self.resolve_params(self.params)
 
@@ -127,6 +158,14 @@ class Scene:
         """
         resolved = params.resolve(self.n_flames, self.cloth)
         check_stability(Topology.build(self.cloth), resolved, self.sim_dt, self.substeps)
+        if self.heat:
+            rate = resolved["heat_rise"] + resolved["cooling"]
+            bad = np.flatnonzero(rate * self.sim_dt > 1.0)
+            if bad.size:
+                i = int(bad[0])
+                raise ParamError(
+                    f"heat_rise + cooling = {rate[i]:g} 1/s for flame {i}: must be <= 1 / step = "
+                    f"{1.0 / self.sim_dt:g} 1/s for the explicit heat update; lower them or raise substeps")
         return resolved
 
     @classmethod
@@ -207,9 +246,11 @@ def grid_offsets(n_flames: int, separation: float | None, cloth: Cloth) -> np.nd
     )
 
 
-_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "cloth", "layout", "params", "look"}
+_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "heat", "cloth", "layout", "params",
+             "look", "colliders"}
 _LAYOUT_KEYS = {"flames", "separation", "offsets"}
-_LOOK_KEYS = {"textures", "textured", "sequencing"}
+_LOOK_KEYS = {"textures", "textured", "sequencing", "lights", "light_intensity", "ground"}
+_COLLIDER_KEYS = {f.name for f in dataclasses.fields(Collider)}
 
 
 def _resolve_textures(textures: Any, n_flames: int, seed: int) -> np.ndarray:
@@ -272,10 +313,25 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
         params.resolve(len(offsets), cloth)
     except ParamError as e:
         raise ParamError(f"params.{e}") from None
-    kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description") if k in data}
+    kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description", "heat") if k in data}
     kwargs.update(_check_keys(data.get("look", {}), _LOOK_KEYS, "look"))
+    kwargs["colliders"] = _colliders(data.get("colliders", []))
     return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", default_name)),
                  **kwargs)
+
+
+def _colliders(tables: Any) -> list[Collider]:
+    if not isinstance(tables, list):
+        raise ParamError("colliders must be an array of tables: [[colliders]]")
+    out = []
+    for i, table in enumerate(tables):
+        where = f"colliders[{i}]"
+        _check_keys(table, _COLLIDER_KEYS, where)
+        try:
+            out.append(Collider(**table))
+        except ParamError as e:
+            raise ParamError(f"{where}.{e}") from None
+    return out
 
 
 def _per_flame_value(key: str, value: Any, n_flames: int, rng: np.random.Generator) -> Any:

@@ -8,9 +8,15 @@ import logging
 import numpy as np
 import warp as wp
 
-from .kernels import launch_advance_clock, launch_eval_spring_forces, launch_integrate_points
+from .kernels import (
+    launch_advance_clock,
+    launch_collide_points,
+    launch_eval_spring_forces,
+    launch_integrate_points,
+    launch_update_heat,
+)
 from .model import Model, State
-from .params import FlameParams, ParamError
+from .params import Collider, FlameParams, ParamError
 from .scene import Scene
 
 __all__ = ["SimulationError", "Simulator", "resolve_device"]
@@ -55,9 +61,15 @@ def _host_copy(array: wp.array) -> np.ndarray:
 class Simulator:
     """Simulates every flame of a scene together on one device.
 
-    One step evaluates every spring of every flame in one launch (per edge, atomic adds) and
-    integrates every point of every flame in another. On CUDA the substeps of a frame are captured
-    once as a graph and replayed.
+    One step evaluates every spring of every flame in one launch (per edge, atomic adds),
+    integrates every point of every flame in another, then (when the scene has them) resolves
+    collider contact and updates temperatures. On CUDA the substeps of a frame are captured once
+    as a graph and replayed.
+
+    Colliders are placed before each frame, at where they are at the frame's end: keyed ones
+    from their path, others where :meth:`move_collider` last put them. Their end velocities over
+    the frame (displacement / frame_dt) carry and drag the points they touch. Only device arrays
+    are rewritten, so the captured graph stays valid.
 
     Args:
         scene: The flames to simulate.
@@ -77,6 +89,8 @@ class Simulator:
         self.state: State = self.model.state()
         self.frame = 0
         self._graph = None
+        self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
+        self._reset_colliders()
 
     @property
     def n_flames(self) -> int:
@@ -116,7 +130,8 @@ class Simulator:
         """
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
-        for _ in range(frames):
+        for k in range(frames):
+            self._place_colliders(self.frame + k)
             if self.device.is_cuda:
                 if self._graph is None:
                     with wp.ScopedCapture(device=self.device) as capture:
@@ -132,6 +147,89 @@ class Simulator:
         """Return every flame to its rest pose and the clock to zero. Parameters are kept."""
         self.model.reset_state(self.state)
         self.frame = 0
+        self._reset_colliders()
+
+    def collider_geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the colliders are now (at :attr:`time`), world space.
+
+        Returns:
+            ``(a, b, radius)``: ``(n_colliders, 3)`` float64 segment ends (a = b = centre for a
+            sphere) and ``(n_colliders,)`` float64 radii.
+        """
+        a, b, r = self._collider_now
+        return a.copy(), b.copy(), r.copy()
+
+    def move_collider(self, index: int, *, center=None, a=None, b=None, radius=None) -> None:
+        """Move collider ``index`` (one without a path); it is there from the end of the next frame.
+
+        Over that frame it sweeps from where it was, with the velocity that takes, so it pushes
+        and drags the cloth it meets. Give ``center`` for a sphere, ``a`` and/or ``b`` for a
+        capsule, and optionally a new ``radius``. :meth:`reset` puts it back.
+
+        Raises:
+            ParamError: No such collider, one that follows a path, or an invalid value.
+        """
+        colliders = self.scene.colliders
+        if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(colliders):
+            raise ParamError(f"collider index = {index!r}: must be an integer in 0..{len(colliders) - 1}"
+                             if colliders else "collider index: this scene has no colliders")
+        collider = colliders[index]
+        if collider.path is not None:
+            raise ParamError(f"collider {index} follows its path keys; only colliders without a path can be moved")
+        ends = dict(center=center) if collider.type == "sphere" else dict(a=a, b=b)
+        if collider.type == "sphere" and (a is not None or b is not None):
+            raise ParamError(f"collider {index} is a sphere: move it with center, not a or b")
+        if collider.type == "capsule" and center is not None:
+            raise ParamError(f"collider {index} is a capsule: move it with a and b, not center")
+        old_a, old_b, old_r = self._collider_target[index]
+        current = dict(center=old_a, a=old_a, b=old_b)
+        moved = Collider(type=collider.type, radius=old_r if radius is None else radius,
+                         **{k: current[k] if v is None else v for k, v in ends.items()})
+        self._collider_target[index] = (*(np.array(e) for e in moved.ends), float(moved.radius))
+
+    def temperatures(self) -> np.ndarray:
+        """Point temperatures above the surrounding air, ``(n_flames, n_points)`` float32, kelvins.
+
+        All zero when the scene's heat model is off.
+        """
+        return _host_copy(self.state.temperature)
+
+    def _reset_colliders(self) -> None:
+        self._collider_target = [self._collider_at(i, 0.0) for i in range(len(self.scene.colliders))]
+        self._collider_now = self._stack(self._collider_target)
+        self._collider_moving = True
+        self._place_colliders(None)
+
+    def _collider_at(self, index: int, t: float) -> tuple[np.ndarray, np.ndarray, float]:
+        a, b, r = self._collider_base[index]
+        shift = self.scene.colliders[index].translation(t)
+        return a + shift, b + shift, r
+
+    @staticmethod
+    def _stack(geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not geometry:
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+        return (np.array([g[0] for g in geometry]), np.array([g[1] for g in geometry]),
+                np.array([g[2] for g in geometry]))
+
+    def _place_colliders(self, frame: int | None) -> None:
+        """Put the colliders where they are at the end of ``frame`` (None: now, at rest)."""
+        if not self.scene.colliders:
+            return
+        if frame is not None:
+            t = (frame + 1) * self.scene.frame_dt
+            for i, collider in enumerate(self.scene.colliders):
+                if collider.path is not None:
+                    self._collider_target[i] = self._collider_at(i, t)
+        a, b, r = self._stack(self._collider_target)
+        old_a, old_b, _ = self._collider_now
+        dt = self.scene.frame_dt
+        va, vb = ((a - old_a) / dt, (b - old_b) / dt) if frame is not None else (np.zeros_like(a),) * 2
+        moving = bool(va.any() or vb.any())
+        if moving or self._collider_moving or not np.array_equal(r, self._collider_now[2]):
+            self.model.set_colliders(a, b, r, va, vb)
+        self._collider_moving = moving
+        self._collider_now = (a, b, r)
 
     def positions(self, local: bool = False) -> np.ndarray:
         """Point positions as a NumPy array of shape ``(n_flames, n_points, 3)``, float32, metres.
@@ -154,6 +252,9 @@ class Simulator:
             state.f.zero_()
             launch_eval_spring_forces(model, state)
             launch_integrate_points(model, state, self.scene.sim_dt)
+            launch_collide_points(model, state)
+            if self.scene.heat:
+                launch_update_heat(model, state, self.scene.sim_dt)
             launch_advance_clock(model, state)
 
     def _check_finite(self) -> None:

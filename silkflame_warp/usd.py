@@ -9,7 +9,10 @@ Stage layout::
     /Flames                      Xform, the default prim
         flame_0000               Xform, translate op (double) = the flame's world offset
             mesh                 Mesh in the flame's local frame
+            light                SphereLight at the flame's centroid (unless lights are off)
         ...
+        Colliders                Scope, only when there are colliders
+            collider_00          Sphere or Capsule, world space, time-sampled
         Looks                    Scope holding the materials
             flame_texture_3      Material for flame texture 3 (one per texture used), or
             cloth                the single cloth material when texturing is off, or
@@ -26,6 +29,24 @@ double sided with ``subdivisionScheme = "none"``. No normals are written: the cl
 frame, so normals would be as large as the points themselves, and renderers derive them from the
 points of an unsubdivided mesh anyway. ``primvars:silkflame:texture`` (constant int) records the
 flame's texture index. Meshes are bound to their material with ``UsdShade.MaterialBindingAPI``.
+
+Flame lights (``lights=True``, the default): each flame has a ``UsdLux.SphereLight`` child,
+``light``, whose float translate op is sampled every frame at the centroid of the flame's points
+(local frame; the flame's Xform adds the offset), with ``inputs:intensity`` and ``inputs:color``
+sampled every frame by the rule of :mod:`silkflame_warp.lights` and a constant
+``inputs:radius`` (a quarter of the cloth's width). The speed it uses is the mean point speed from
+the given velocities, else from the displacement since the previous frame (0 on the first).
+
+Heat (``heat_base`` given): every mesh also has ``primvars:displayColor`` (vertex color3f, the
+heat tint) and ``primvars:displayOpacity`` (vertex float, the heat opacity factor) sampled every
+frame from the temperatures passed to :meth:`UsdWriter.write`. The materials keep reading the
+texture (UsdPreviewSurface cannot multiply it by a primvar); viewers and engines that show
+display colour, and any material that reads these primvars, show the heat.
+
+Colliders (``colliders`` given): ``/Flames/Colliders/collider_NN`` is a ``UsdGeom.Sphere`` (its
+double translate op at the centre) or a ``UsdGeom.Capsule`` (axis Y; translate op at the
+segment's midpoint, a float quaternion orient op turning +Y onto a -> b, and its height), all
+with radius and extent, sampled every frame in world space.
 
 Every material is the same small network: the texture's ``rgb`` drives both ``diffuseColor`` and
 ``emissiveColor``, its ``a`` drives ``opacity`` (``opacityThreshold = 0``, a smooth blend), wrap
@@ -68,13 +89,14 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdUtils, Vt
+    from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux, UsdShade, UsdUtils, Vt
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("writing USD needs the USD Python bindings: pip install usd-core") from exc
 
 from ._io import FrameWriter, StagingDir
 from .params import ParamError
 from .textures import N_FLAME_TEXTURES, cloth_texture_path, flame_texture_path, load_texture
+from .lights import flame_lights, heat_opacity, heat_tint, light_radius, texture_colours
 from .topology import Topology
 
 __all__ = ["UsdWriter"]
@@ -84,6 +106,7 @@ SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
 
 ROOT = Sdf.Path("/Flames")
 LOOKS = "Looks"
+COLLIDERS = "Colliders"
 CLIP_SET = "silkflame"
 SEQUENCE_RATE = 10.0
 """Texture sequencing: flame textures shown per second."""
@@ -95,6 +118,16 @@ _ANIMATED = {  # the time-sampled attributes of one flame and their types
     "velocities": Sdf.ValueTypeNames.Vector3fArray,
     "translation": Sdf.ValueTypeNames.Float2,  # sequencing only
     "opacity": Sdf.ValueTypeNames.Float4,  # sequencing only
+    "light_translate": Sdf.ValueTypeNames.Float3,  # lights only
+    "intensity": Sdf.ValueTypeNames.Float,
+    "color": Sdf.ValueTypeNames.Color3f,
+    "displayColor": Sdf.ValueTypeNames.Color3fArray,  # heat only
+    "displayOpacity": Sdf.ValueTypeNames.FloatArray,
+    "collider_translate": Sdf.ValueTypeNames.Double3,  # colliders
+    "orient": Sdf.ValueTypeNames.Quatf,
+    "radius": Sdf.ValueTypeNames.Double,
+    "height": Sdf.ValueTypeNames.Double,
+    "collider_extent": Sdf.ValueTypeNames.Float3Array,
 }
 
 
@@ -115,6 +148,12 @@ class UsdWriter(FrameWriter):
         sequencing: Animate each flame's texture and transparency (see the module docstring).
         clip_frames: Frames per value clip; ``None`` keeps every sample in the main layer.
         textured: ``False`` shows the bare cloth: one material with the cloth texture.
+        lights: Give each flame a sphere light (see the module docstring).
+        light_intensity: The lights' intensity at the brightest, >= 0.
+        heat_base: ``(n_flames,)`` base temperatures of the heat model, kelvins; given, every
+            :meth:`write` takes the temperatures and writes heat primvars.
+        colliders: The type (``"sphere"`` or ``"capsule"``) of each collider; given, every
+            :meth:`write` takes their geometry.
 
     Raises:
         ParamError: A bad suffix, an unwritable destination or an invalid argument.
@@ -132,6 +171,10 @@ class UsdWriter(FrameWriter):
         sequencing: bool = False,
         clip_frames: int | None = None,
         textured: bool = True,
+        lights: bool = True,
+        light_intensity: float = 10.0,
+        heat_base: np.ndarray | None = None,
+        colliders: tuple[str, ...] | list[str] = (),
     ) -> None:
         self.path = _check_path(path)
         self._offsets = _check_offsets(offsets)
@@ -144,6 +187,15 @@ class UsdWriter(FrameWriter):
             raise ParamError("sequencing = True needs textured = True: it animates the flame textures")
         self._topology = topology
         self._sequencing = bool(sequencing)
+        self._lights = bool(lights)
+        if isinstance(light_intensity, bool) or not isinstance(light_intensity, (int, float, np.floating)) \
+                or not 0.0 <= light_intensity < float("inf"):
+            raise ParamError(f"light_intensity = {light_intensity!r}: must be a finite number >= 0")
+        self._light_intensity = float(light_intensity)
+        self._light_colour = texture_colours(self._textures) if self._lights else None
+        self._heat_base = None if heat_base is None else _check_heat_base(heat_base, n)
+        self._collider_types = _check_collider_types(colliders)
+        self._collider_attrs: list[dict[str, Sdf.Path]] = []
         self._n_frames = 0
         self._saved = False
         self._previous: np.ndarray | None = None
@@ -165,16 +217,22 @@ class UsdWriter(FrameWriter):
 
     # ----------------------------------------------------------------------------- public API
 
-    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
+    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *,
+              temperatures: np.ndarray | None = None, colliders=None) -> None:
         """Append one frame at time code = the number of frames written before it.
 
         Args:
             positions: ``(n_flames, n_points, 3)`` local-frame point positions, metres.
             velocities: Optional array of the same shape, m/s; written as the meshes'
-                ``velocities`` (motion blur) and used by texture sequencing.
+                ``velocities`` (motion blur) and used by texture sequencing and the lights.
+            temperatures: ``(n_flames, n_points)`` point temperatures, kelvins above ambient;
+                required when the writer was made with ``heat_base``.
+            colliders: ``(a, b, radius)`` world geometry of the colliders, as
+                :meth:`silkflame_warp.Simulator.collider_geometry` gives; required when the
+                writer was made with ``colliders``.
 
         Raises:
-            ParamError: An array of the wrong shape.
+            ParamError: An array of the wrong shape, or a missing one.
             RuntimeError: The writer is already closed.
         """
         if self._stage is None:
@@ -183,12 +241,21 @@ class UsdWriter(FrameWriter):
         positions = _check_frame("positions", positions, shape)
         if velocities is not None:
             velocities = _check_frame("velocities", velocities, shape)
+        if self._heat_base is not None:
+            if temperatures is None:
+                raise ParamError("temperatures: this writer has heat (heat_base), so every frame needs them")
+            temperatures = np.asarray(temperatures, dtype=np.float64)
+            if temperatures.shape != shape[:2]:
+                raise ParamError(f"temperatures has shape {temperatures.shape}: must be {shape[:2]} "
+                                 "(n_flames, n_points)")
+        if self._collider_types:
+            colliders = _check_collider_frame(colliders, len(self._collider_types))
         frame = self._n_frames
         if self._clip_frames and frame % self._clip_frames == 0:
             self._start_clip(frame)
         layer = self._clip_layer if self._clip_layer is not None else self._stage.GetRootLayer()
         with Sdf.ChangeBlock():
-            for attr, value in self._frame_values(positions, velocities):
+            for attr, value in self._frame_values(positions, velocities, temperatures, colliders):
                 layer.SetTimeSample(attr, frame, value)
         self._n_frames += 1
 
@@ -266,7 +333,23 @@ class UsdWriter(FrameWriter):
 
         for name, offset, texture, material in zip(self._names, self._offsets, self._textures, materials):
             self._define_flame(stage, name, offset, int(texture), material)
+        if self._collider_types:
+            scope = UsdGeom.Scope.Define(stage, ROOT.AppendChild(COLLIDERS))
+            for i, kind in enumerate(self._collider_types):
+                self._define_collider(stage, scope.GetPath().AppendChild(f"collider_{i:02d}"), kind)
         return stage
+
+    def _define_collider(self, stage: Usd.Stage, path: Sdf.Path, kind: str) -> None:
+        gprim = (UsdGeom.Sphere if kind == "sphere" else UsdGeom.Capsule).Define(stage, path)
+        attrs = {"collider_translate": gprim.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).GetAttr().GetPath()}
+        if kind == "capsule":
+            gprim.CreateAxisAttr(UsdGeom.Tokens.y)
+            attrs["orient"] = gprim.AddOrientOp(UsdGeom.XformOp.PrecisionFloat).GetAttr().GetPath()
+            attrs["height"] = gprim.CreateHeightAttr().GetPath()
+        attrs["radius"] = gprim.CreateRadiusAttr().GetPath()
+        attrs["collider_extent"] = gprim.CreateExtentAttr().GetPath()
+        gprim.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(0.5, 0.55, 0.6)]))
+        self._collider_attrs.append(attrs)
 
     def _copy_texture(self, source: Path) -> str:
         dest, asset = self._asset("textures", source.name)
@@ -346,6 +429,17 @@ class UsdWriter(FrameWriter):
             "extent": mesh.CreateExtentAttr().GetPath(),
             "velocities": mesh.CreateVelocitiesAttr().GetPath(),
         }
+        if self._heat_base is not None:
+            animated["displayColor"] = primvars.CreatePrimvar(
+                "displayColor", Sdf.ValueTypeNames.Color3fArray, UsdGeom.Tokens.vertex).GetAttr().GetPath()
+            animated["displayOpacity"] = primvars.CreatePrimvar(
+                "displayOpacity", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr().GetPath()
+        if self._lights:
+            light = UsdLux.SphereLight.Define(stage, xform.GetPath().AppendChild("light"))
+            light.CreateRadiusAttr(light_radius(topo.cloth))
+            animated["light_translate"] = light.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat).GetAttr().GetPath()
+            animated["intensity"] = light.CreateIntensityAttr().GetPath()
+            animated["color"] = light.CreateColorAttr().GetPath()
         if self._sequencing:  # the flame's own material, see _define_material
             look = material.GetPath()
             animated["translation"] = look.AppendChild("StTransform").AppendProperty("inputs:translation")
@@ -354,15 +448,25 @@ class UsdWriter(FrameWriter):
 
     # ------------------------------------------------------------------------------ per frame
 
-    def _frame_values(self, positions: np.ndarray, velocities: np.ndarray | None):
+    def _frame_values(self, positions: np.ndarray, velocities: np.ndarray | None,
+                      temperatures: np.ndarray | None, colliders):
         """Yield (attribute path, value) for every sample of one frame."""
         by_axis = np.ascontiguousarray(positions.transpose(0, 2, 1))  # (n, 3, n_points): fast to reduce
         extents = np.stack([by_axis.min(axis=2), by_axis.max(axis=2)], axis=1)  # (n, 2, 3)
+        if self._sequencing or self._lights:
+            speed = self._mean_speed(positions, velocities)
         if self._sequencing:
             step = int(self._n_frames * self._frame_dt * SEQUENCE_RATE + 1e-9)
             cells = (self._textures + step) % N_FLAME_TEXTURES
-            speed = self._mean_speed(positions, velocities)
             opacity = 1.0 / (1.0 + speed / _reference_speed(self._topology))
+        if self._heat_base is not None:
+            u = temperatures / self._heat_base[:, None]
+            tint = heat_tint(u).astype(np.float32)
+            alpha = heat_opacity(u).astype(np.float32)
+        if self._lights:
+            fraction = None if self._heat_base is None else u.mean(axis=1)
+            centroid, intensity, colour = flame_lights(positions, speed, self._light_colour, self._light_intensity,
+                                                       _reference_speed(self._topology), fraction)
         for i, attrs in enumerate(self._animated):
             yield attrs["points"], Vt.Vec3fArray.FromNumpy(positions[i])
             yield attrs["extent"], Vt.Vec3fArray.FromNumpy(extents[i])
@@ -371,6 +475,33 @@ class UsdWriter(FrameWriter):
             if self._sequencing:
                 yield attrs["translation"], Gf.Vec2f(*self._atlas.translation(int(cells[i])))
                 yield attrs["opacity"], Gf.Vec4f(1.0, 1.0, 1.0, float(opacity[i]))
+            if self._heat_base is not None:
+                yield attrs["displayColor"], Vt.Vec3fArray.FromNumpy(tint[i])
+                yield attrs["displayOpacity"], Vt.FloatArray.FromNumpy(alpha[i])
+            if self._lights:
+                yield attrs["light_translate"], Gf.Vec3f(*centroid[i].tolist())
+                yield attrs["intensity"], float(intensity[i])
+                yield attrs["color"], Gf.Vec3f(*colour[i].tolist())
+        if self._collider_types:
+            yield from self._collider_values(*colliders)
+
+    def _collider_values(self, a: np.ndarray, b: np.ndarray, radius: np.ndarray):
+        for i, attrs in enumerate(self._collider_attrs):
+            r = float(radius[i])
+            yield attrs["radius"], r
+            if "height" in attrs:  # a capsule: centred on the segment, +Y turned onto a -> b
+                axis = b[i] - a[i]
+                height = float(np.linalg.norm(axis))
+                rotation = Gf.Rotation(Gf.Vec3d(0.0, 1.0, 0.0), Gf.Vec3d(*axis.tolist())) if height > 0.0 \
+                    else Gf.Rotation(Gf.Vec3d(0.0, 1.0, 0.0), 0.0)
+                yield attrs["collider_translate"], Gf.Vec3d(*((a[i] + b[i]) / 2.0).tolist())
+                yield attrs["orient"], Gf.Quatf(rotation.GetQuat())
+                yield attrs["height"], height
+                half = np.array([r, height / 2.0 + r, r])
+            else:
+                yield attrs["collider_translate"], Gf.Vec3d(*a[i].tolist())
+                half = np.array([r, r, r])
+            yield attrs["collider_extent"], Vt.Vec3fArray.FromNumpy(np.stack([-half, half]).astype(np.float32))
 
     def _mean_speed(self, positions: np.ndarray, velocities: np.ndarray | None) -> np.ndarray:
         """``(n_flames,)`` mean point speed this frame, m/s (0 on a first frame without velocities)."""
@@ -388,7 +519,7 @@ class UsdWriter(FrameWriter):
         layer = Sdf.Layer.CreateNew(str(path))
         layer.timeCodesPerSecond = layer.framesPerSecond = 1.0 / self._frame_dt
         with Sdf.ChangeBlock():
-            for attrs in self._animated:
+            for attrs in [*self._animated, *self._collider_attrs]:
                 for key, attr in attrs.items():
                     prim = Sdf.CreatePrimInLayer(layer, attr.GetPrimPath())
                     Sdf.AttributeSpec(prim, attr.name, _ANIMATED[key])
@@ -491,11 +622,11 @@ def _check_names(names: list[str] | None, n: int) -> list[str]:
     if names is None:
         return [f"flame_{i:04d}" for i in range(n)]
     names = list(names)
-    bad = [x for x in names if not isinstance(x, str) or not Sdf.Path.IsValidIdentifier(x) or x == LOOKS]
+    bad = [x for x in names if not isinstance(x, str) or not Sdf.Path.IsValidIdentifier(x) or x in (LOOKS, COLLIDERS)]
     if len(names) != n or bad or len(set(names)) != n:
         raise ParamError(
             f"names: must be {n} distinct USD identifiers (letters, digits, _; not starting with a digit; "
-            f"not {LOOKS!r}){f', got {bad[0]!r}' if bad else ''}"
+            f"not {LOOKS!r} or {COLLIDERS!r}){f', got {bad[0]!r}' if bad else ''}"
         )
     return names
 
@@ -508,6 +639,33 @@ def _check_frame_dt(frame_dt: float) -> float:
     if not 0.0 < dt < float("inf"):
         raise ParamError(f"frame_dt = {frame_dt!r}: must be a finite number of seconds > 0")
     return dt
+
+
+def _check_heat_base(heat_base: np.ndarray, n: int) -> np.ndarray:
+    arr = np.asarray(heat_base, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,) or not (np.isfinite(arr) & (arr > 0)).all():
+        raise ParamError(f"heat_base: must be a number > 0 or {n} of them, one per flame")
+    return arr
+
+
+def _check_collider_types(colliders) -> tuple[str, ...]:
+    types = tuple(colliders)
+    bad = [t for t in types if t not in ("sphere", "capsule")]
+    if bad:
+        raise ParamError(f"colliders: type {bad[0]!r} must be 'sphere' or 'capsule'")
+    return types
+
+
+def _check_collider_frame(colliders, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    try:
+        a, b, radius = (np.asarray(c, dtype=np.float64) for c in colliders)
+    except (TypeError, ValueError):
+        raise ParamError(f"colliders: every frame needs (a, b, radius) for the {n} colliders") from None
+    if a.shape != (n, 3) or b.shape != (n, 3) or radius.shape != (n,):
+        raise ParamError(f"colliders: a and b must have shape {(n, 3)} and radius {(n,)}")
+    return a, b, radius
 
 
 def _check_clip_frames(clip_frames: int | None) -> int | None:

@@ -1,0 +1,90 @@
+"""Contact with sphere and capsule colliders, per point, after integration."""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.kernel
+def collide_points(
+    point_free: wp.array(dtype=float),
+    offsets: wp.array(dtype=wp.vec3d),
+    collider_a: wp.array(dtype=wp.vec3d),
+    collider_b: wp.array(dtype=wp.vec3d),
+    collider_radius: wp.array(dtype=float),
+    collider_va: wp.array(dtype=wp.vec3),
+    collider_vb: wp.array(dtype=wp.vec3),
+    friction: wp.array(dtype=float),
+    x: wp.array2d(dtype=wp.vec3),
+    v: wp.array2d(dtype=wp.vec3),
+):
+    """Move every free point that is inside a collider to its surface, with inelastic contact.
+
+    One thread per (flame, point). A collider is the set of points within ``radius`` of the
+    segment a..b (a sphere has a = b), given in world space in float64; the flame's offset is
+    subtracted in float64 before the result is rounded to the flame's float32 local frame. For
+    each collider in turn, a point at distance d < r from its closest segment point q moves to
+    q + r n (n the unit vector from q to the point, +Y when the point is on the segment). Its
+    velocity relative to the collider's surface there (the ends' velocities interpolated)
+    loses any inward normal part v_n, and its tangential part shrinks by friction * |v_n|
+    (Coulomb), stopping if it is smaller. Pinned points are never moved.
+    """
+    flame, p = wp.tid()
+    if point_free[p] == 0.0:
+        return
+    pos = x[flame, p]
+    vel = v[flame, p]
+    origin = offsets[flame]
+    mu = friction[flame]
+    for c in range(collider_a.shape[0]):
+        a = wp.vec3(collider_a[c] - origin)
+        ab = wp.vec3(collider_b[c] - origin) - a
+        length2 = wp.dot(ab, ab)
+        s = float(0.0)
+        if length2 > 0.0:
+            s = wp.clamp(wp.dot(pos - a, ab) / length2, 0.0, 1.0)
+        q = a + ab * s
+        d = pos - q
+        dist = wp.length(d)
+        r = collider_radius[c]
+        if dist < r:
+            n = wp.vec3(0.0, 1.0, 0.0)
+            if dist > 0.0:
+                n = d / dist
+            pos = q + n * r
+            surface_v = wp.lerp(collider_va[c], collider_vb[c], s)
+            rel = vel - surface_v
+            vn = wp.dot(rel, n)
+            if vn < 0.0:
+                rel = rel - n * vn
+                tangential = wp.length(rel)
+                drop = -mu * vn
+                if tangential <= drop:
+                    rel = wp.vec3(0.0)
+                else:
+                    rel = rel * (1.0 - drop / tangential)
+                vel = surface_v + rel
+    x[flame, p] = pos
+    v[flame, p] = vel
+
+
+def launch_collide_points(model, state) -> None:
+    """Resolve contact of every point of every flame with every collider (none: no launch)."""
+    if model.n_colliders == 0:
+        return
+    wp.launch(
+        collide_points,
+        dim=(model.n_flames, model.n_points),
+        inputs=[
+            model.point_free,
+            model.offsets_device,
+            model.collider_a,
+            model.collider_b,
+            model.collider_radius,
+            model.collider_va,
+            model.collider_vb,
+            model.friction,
+        ],
+        outputs=[state.x, state.v],
+        device=model.device,
+    )

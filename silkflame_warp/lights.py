@@ -1,0 +1,86 @@
+"""Flame light and heat colour: the rules shared by the USD export and the preview renderer.
+
+**Heat colour.** A point at temperature T (kelvins above the air, :mod:`~silkflame_warp.kernels.heat`)
+has heat fraction ``u = clamp(T / heat_base, 0, 1)``. Its tint, which multiplies the flame
+texture, is the blackbody-like ramp ``(1, u, u^2)``: white at the base temperature (the texture as
+drawn), through orange to deep red as the point cools. Its opacity is scaled by
+``min(1, 2 u)``: the cooler half of the range fades out.
+
+**Flame light.** Each flame is a light at the centroid of its points. Per frame, with ``s`` the
+flame's mean point speed, ``s_ref`` its cloth's rest height per second, ``f = tanh(s / s_ref)``
+(0 at rest, towards 1 as it whips about) and ``u`` the flame's mean heat fraction (1 without the
+heat model)::
+
+    intensity = light_intensity * u * (0.6 + 0.4 f)
+    colour    = texture colour * tint(u * (1 - 0.15 f))
+
+so a flame brightens as it flares and flickers, dims and reddens as it cools, and reddens a
+little when it is thrown about. The texture colour is the alpha-weighted mean of the flame's
+texture, in linear RGB, scaled so that its largest channel is 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .textures import load_texture
+
+__all__ = ["flame_lights", "heat_opacity", "heat_tint", "light_radius", "texture_colours"]
+
+FLICKER_DIM = 0.4
+"""Share of a light's intensity that follows the flame's motion."""
+FLICKER_REDDEN = 0.15
+"""How much motion lowers the heat fraction that colours a light."""
+
+
+def heat_tint(u) -> np.ndarray:
+    """Tint ``(1, u, u^2)`` of heat fractions ``u`` (clamped to [0, 1]), shape ``(..., 3)``."""
+    u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
+    return np.stack([np.ones_like(u), u, u * u], axis=-1)
+
+
+def heat_opacity(u) -> np.ndarray:
+    """Opacity factor ``min(1, 2 u)`` of heat fractions ``u``."""
+    return np.clip(2.0 * np.asarray(u, np.float64), 0.0, 1.0)
+
+
+def light_radius(cloth) -> float:
+    """Radius of each flame's sphere light: a quarter of the cloth's rest width, metres."""
+    return 0.25 * (cloth.width - 1) * float(cloth.spacing)
+
+
+def texture_colours(textures) -> np.ndarray:
+    """``(n, 3)`` light colour of each flame texture index: alpha-weighted mean, linear RGB, max channel 1."""
+    colours = {}
+    for k in sorted(set(np.asarray(textures).tolist())):
+        image = load_texture(int(k)).astype(np.float64) / 255.0
+        srgb = image[..., :3]
+        linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+        alpha = image[..., 3:] if image.shape[2] == 4 else np.ones_like(srgb[..., :1])
+        mean = (linear * alpha).sum(axis=(0, 1)) / max(alpha.sum(), 1e-9)
+        colours[k] = mean / max(mean.max(), 1e-9)
+    return np.array([colours[k] for k in np.asarray(textures).tolist()])
+
+
+def flame_lights(positions: np.ndarray, speeds: np.ndarray, base_colour: np.ndarray, light_intensity: float,
+                 reference_speed: float, heat_fraction: np.ndarray | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each flame's light for one frame, by the rule in the module docstring.
+
+    Args:
+        positions: ``(n_flames, n_points, 3)`` local positions.
+        speeds: ``(n_flames,)`` mean point speed, m/s.
+        base_colour: ``(n_flames, 3)`` texture colours (:func:`texture_colours`).
+        light_intensity: Intensity at the brightest.
+        reference_speed: ``s_ref``, m/s.
+        heat_fraction: ``(n_flames,)`` mean heat fraction with the heat model, else None (1).
+
+    Returns:
+        ``(centroid (n, 3) local, intensity (n,), colour (n, 3))``, float64.
+    """
+    centroid = np.asarray(positions, np.float64).mean(axis=1)
+    f = np.tanh(np.asarray(speeds, np.float64) / reference_speed)
+    u = np.ones(len(f)) if heat_fraction is None else np.clip(np.asarray(heat_fraction, np.float64), 0.0, 1.0)
+    intensity = light_intensity * u * (1.0 - FLICKER_DIM + FLICKER_DIM * f)
+    colour = np.asarray(base_colour, np.float64) * heat_tint(u * (1.0 - FLICKER_REDDEN * f))
+    return centroid, intensity, colour
