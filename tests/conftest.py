@@ -19,3 +19,19 @@ def device(request):
 def rng():
     """A fresh, seeded random generator."""
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def usd_problems():
+    """A function: every registered UsdValidation validator on a USD file, as (errors, warnings)."""
+    pytest.importorskip("pxr")
+    from pxr import Usd, UsdValidation
+
+    def problems(path):
+        context = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
+        found = context.Validate(Usd.Stage.Open(str(path)))
+        kinds = UsdValidation.ValidationErrorType
+        return ([e.GetErrorAsString() for e in found if e.GetType() == kinds.Error],
+                [e.GetErrorAsString() for e in found if e.GetType() == kinds.Warn])
+
+    return problems

@@ -47,6 +47,14 @@ def test_run_writes_usd_and_preview(tmp_path):
     assert (tmp_path / "t.usdz").stat().st_size > 10_000
 
 
+@pytest.mark.parametrize("suffix", [".usda", ".usdz"])
+def test_default_scene_exports_valid_usd(tmp_path, suffix, usd_problems):
+    result = silkflame(tmp_path, "run", "torch", "--frames", "30", "--device", "cpu", "--out", f"torch{suffix}")
+    assert result.returncode == 0, result.stderr
+    errors, warnings = usd_problems(tmp_path / f"torch{suffix}")
+    assert errors == [] and warnings == []
+
+
 def test_run_scene_file_without_output(tmp_path):
     (tmp_path / "two.toml").write_text("frames = 20\n[layout]\nflames = 2\n[params]\nbuoyancy = [3.0, 9.0]\n")
     result = silkflame(tmp_path, "run", "two.toml", "--device", "cpu")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 pxr = pytest.importorskip("pxr")
-from pxr import Usd, UsdGeom, UsdLux, UsdValidation  # noqa: E402
+from pxr import Usd, UsdGeom, UsdLux  # noqa: E402
 
 from silkflame_warp import Collider, Scene, Simulator  # noqa: E402
 from silkflame_warp.export import simulate  # noqa: E402
@@ -36,8 +36,9 @@ def export(path, frames=30, clip_frames=None, **changes):
 
 
 @pytest.mark.parametrize("suffix,clip_frames", [(".usda", None), (".usdc", 7), (".usdz", None)])
-def test_lights_follow_the_centroid_and_flicker(tmp_path, suffix, clip_frames):
-    stage, seen = export(tmp_path / f"lit{suffix}", clip_frames=clip_frames)
+def test_lights_follow_the_centroid_and_flicker(tmp_path, suffix, clip_frames, usd_problems):
+    path = tmp_path / f"lit{suffix}"
+    stage, seen = export(path, clip_frames=clip_frames)
     cache = UsdGeom.XformCache()
     for i in range(4):
         light = UsdLux.SphereLight(stage.GetPrimAtPath(f"/Flames/flame_{i:04d}/light"))
@@ -53,10 +54,7 @@ def test_lights_follow_the_centroid_and_flicker(tmp_path, suffix, clip_frames):
             colour = np.array(light.GetColorAttr().Get(f))
             assert colour[0] == pytest.approx(1.0) and 0.0 <= colour[2] <= colour[1] <= 1.0
         assert np.ptp(intensities) > 0.05 * max(intensities)  # it flickers
-    errors = [e.GetErrorAsString() for e in
-              UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
-              .Validate(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]
-    assert errors == []
+    assert usd_problems(path)[0] == []
 
 
 def test_heat_primvars_and_colliders_are_time_sampled(tmp_path):

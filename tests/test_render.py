@@ -197,6 +197,15 @@ def test_cli_renders_png_and_gif(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png", "y.gif"]  # no temporary left
 
 
+def test_cli_renders_mp4(tmp_path):
+    pytest.importorskip("imageio_ffmpeg", reason="MP4 needs the video extra")
+    result = silkflame(tmp_path, "render", "torch", "-o", "z.mp4", "--frames", "40", "--every", "10",
+                       "--size", "64x48", "--device", "cpu")
+    assert result.returncode == 0, result.stderr
+    frames = iio.imread(tmp_path / "z.mp4")
+    assert frames.shape == (5, 48, 64, 3) and frames.max() > 150  # lossy, but a bright flame is there
+
+
 @pytest.mark.parametrize(
     "args,message",
     [

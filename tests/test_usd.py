@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 pxr = pytest.importorskip("pxr")
-from pxr import Ar, Sdf, Usd, UsdGeom, UsdShade, UsdValidation  # noqa: E402
+from pxr import Ar, Sdf, Usd, UsdGeom, UsdShade  # noqa: E402
 
 from silkflame_warp.params import Cloth, ParamError  # noqa: E402
 from silkflame_warp.textures import cloth_texture_path, load_texture  # noqa: E402
@@ -162,26 +162,16 @@ def test_custom_names(tmp_path):
             UsdWriter(tmp_path / "bad.usda", TOPO, OFFSETS, textures=TEXTURES, frame_dt=DT, names=bad)
 
 
-def validation_problems(path):
-    """Every registered UsdValidation validator on the stage: (errors, warnings) as strings."""
-    context = UsdValidation.ValidationContext(UsdValidation.ValidationRegistry().GetOrLoadAllValidators())
-    found = context.Validate(Usd.Stage.Open(str(path)))
-    kinds = UsdValidation.ValidationErrorType
-    errors = [e.GetErrorAsString() for e in found if e.GetType() == kinds.Error]
-    warnings = [e.GetErrorAsString() for e in found if e.GetType() == kinds.Warn]
-    return errors, warnings
-
-
-def test_validators_catch_a_bad_stage(tmp_path):
+def test_validators_catch_a_bad_stage(tmp_path, usd_problems):
     bare = tmp_path / "bare.usda"
     Usd.Stage.CreateNew(str(bare)).Save()
-    assert validation_problems(bare)[0]  # no defaultPrim, upAxis, metersPerUnit
+    assert usd_problems(bare)[0]  # no defaultPrim, upAxis, metersPerUnit
 
 
 @pytest.mark.parametrize("suffix", SUFFIXES)
 @pytest.mark.parametrize("options", [{}, {"textured": False}, {"sequencing": True, "clip_frames": 2}])
-def test_usd_validation_passes(tmp_path, suffix, options):
-    errors, _warnings = validation_problems(write(tmp_path / f"flames{suffix}", frames=3, **options))
+def test_usd_validation_passes(tmp_path, suffix, options, usd_problems):
+    errors, _warnings = usd_problems(write(tmp_path / f"flames{suffix}", frames=3, **options))
     assert errors == []  # warnings are allowed (none are raised by usd-core 26.11)
 
 
