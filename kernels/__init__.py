@@ -9,7 +9,6 @@ from .heat import launch_update_heat, update_heat
 from .integrate import (
     advance_clock,
     integrate_points,
-    integrate_points_heat,
     launch_advance_clock,
     launch_integrate_points,
 )
@@ -33,7 +32,6 @@ __all__ = [
     "draw_lines",
     "eval_spring_forces",
     "integrate_points",
-    "integrate_points_heat",
     "launch_advance_clock",
     "launch_collide_points",
     "launch_draw_lines",

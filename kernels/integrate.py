@@ -26,6 +26,10 @@ def integrate_points(
     point_free: wp.array(dtype=float),
     inv_mass: wp.array(dtype=float),
     buoyancy: wp.array(dtype=float),
+    heated: int,
+    heat_gain: wp.array(dtype=float),
+    heat_base: wp.array(dtype=float),
+    temperature: wp.array2d(dtype=float),
     wind: wp.array(dtype=wp.vec3),
     wind_on: wp.array(dtype=float),
     wind_off: wp.array(dtype=float),
@@ -41,55 +45,19 @@ def integrate_points(
     One thread per (flame, point): v <- v + dt f / m, then x <- x + dt v. Pinned points
     (``point_free == 0``) keep their position and zero velocity. A point whose new position is
     not finite records the step in ``first_nonfinite[flame]`` (atomic minimum).
+
+    With ``heated`` nonzero (the heat model), a point's buoyancy is
+    ``buoyancy * (1 + heat_gain * T / heat_base)``, T its temperature: hotter points rise faster.
+    Without it the buoyancy is used as it is, so the plain model's arithmetic is untouched.
     """
     flame, p = wp.tid()
     if point_free[p] == 0.0:
         v[flame, p] = wp.vec3(0.0)
         return
     step = clock[0]
-    force = f[flame, p] + wp.vec3(0.0, buoyancy[flame], 0.0)
-    if wind_is_on(step, dt, phase[flame], wind_on[flame], wind_off[flame]):
-        force = force + wind[flame]
-    h = float(dt)
-    vel = v[flame, p] + force * (h * inv_mass[flame])
-    pos = x[flame, p] + vel * h
-    if not wp.isfinite(pos):
-        wp.atomic_min(first_nonfinite, flame, step)
-    v[flame, p] = vel
-    x[flame, p] = pos
-
-
-@wp.kernel
-def integrate_points_heat(
-    f: wp.array2d(dtype=wp.vec3),
-    point_free: wp.array(dtype=float),
-    inv_mass: wp.array(dtype=float),
-    buoyancy: wp.array(dtype=float),
-    heat_gain: wp.array(dtype=float),
-    heat_base: wp.array(dtype=float),
-    temperature: wp.array2d(dtype=float),
-    wind: wp.array(dtype=wp.vec3),
-    wind_on: wp.array(dtype=float),
-    wind_off: wp.array(dtype=float),
-    phase: wp.array(dtype=float),
-    clock: wp.array(dtype=wp.int64),
-    dt: wp.float64,
-    x: wp.array2d(dtype=wp.vec3),
-    v: wp.array2d(dtype=wp.vec3),
-    first_nonfinite: wp.array(dtype=wp.int64),
-):
-    """:func:`integrate_points` with heat-driven buoyancy, for scenes with the heat model.
-
-    Each free point's buoyancy is ``buoyancy * (1 + heat_gain * T / heat_base)``, T its
-    temperature: hotter points rise faster. The plain model uses :func:`integrate_points`, so
-    turning heat off leaves its arithmetic untouched.
-    """
-    flame, p = wp.tid()
-    if point_free[p] == 0.0:
-        v[flame, p] = wp.vec3(0.0)
-        return
-    step = clock[0]
-    lift = buoyancy[flame] * (1.0 + heat_gain[flame] * temperature[flame, p] / heat_base[flame])
+    lift = buoyancy[flame]
+    if heated != 0:
+        lift = lift * (1.0 + heat_gain[flame] * temperature[flame, p] / heat_base[flame])
     force = f[flame, p] + wp.vec3(0.0, lift, 0.0)
     if wind_is_on(step, dt, phase[flame], wind_on[flame], wind_off[flame]):
         force = force + wind[flame]
@@ -109,33 +77,7 @@ def advance_clock(clock: wp.array(dtype=wp.int64)):
 
 
 def launch_integrate_points(model, state, dt: float) -> None:
-    """Integrate every point of every flame over one step of ``dt`` seconds.
-
-    Scenes with the heat model use :func:`integrate_points_heat`, others :func:`integrate_points`.
-    """
-    if model.scene.heat:
-        wp.launch(
-            integrate_points_heat,
-            dim=(model.n_flames, model.n_points),
-            inputs=[
-                state.f,
-                model.point_free,
-                model.inv_mass,
-                model.buoyancy,
-                model.heat_gain,
-                model.heat_base,
-                state.temperature,
-                model.wind,
-                model.wind_on,
-                model.wind_off,
-                model.phase,
-                state.clock,
-                wp.float64(dt),
-            ],
-            outputs=[state.x, state.v, state.first_nonfinite],
-            device=model.device,
-        )
-        return
+    """Integrate every point of every flame over one step of ``dt`` seconds."""
     wp.launch(
         integrate_points,
         dim=(model.n_flames, model.n_points),
@@ -144,6 +86,10 @@ def launch_integrate_points(model, state, dt: float) -> None:
             model.point_free,
             model.inv_mass,
             model.buoyancy,
+            int(model.scene.heat),
+            model.heat_gain,
+            model.heat_base,
+            state.temperature,
             model.wind,
             model.wind_on,
             model.wind_off,
