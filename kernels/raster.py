@@ -318,6 +318,16 @@ def store_pixel(image: wp.array(dtype=wp.uint8), index: int, channels: int, rgb:
         image[base + 3] = encode(a)
 
 
+@wp.func
+def over_background(premultiplied: wp.vec3, alpha: float, background: wp.vec3, channels: int) -> wp.vec3:
+    """Premultiplied colour over the background (three channels), or unpremultiplied (four)."""
+    if channels == 4:
+        if alpha > 0.0:
+            return premultiplied / alpha
+        return wp.vec3(0.0)
+    return premultiplied + background * (1.0 - alpha)
+
+
 @wp.kernel
 def resolve_blended(
     accum: wp.array2d(dtype=wp.vec4),
@@ -348,11 +358,7 @@ def resolve_blended(
         under = wp.vec3(g[0], g[1], g[2]) * g[3]
         premultiplied = mean * cover + under * (1.0 - cover) + glow[row, col] * glow_gain
         alpha = cover + g[3] * (1.0 - cover)
-        rgb = premultiplied + background * (1.0 - alpha)
-        if channels == 4:
-            rgb = wp.vec3(0.0)
-            if alpha > 0.0:
-                rgb = premultiplied / alpha
+        rgb = over_background(premultiplied, alpha, background, channels)
         store_pixel(image, row * accum.shape[1] + col, channels, rgb, alpha)
         return
     acc = accum[row, col]
@@ -388,11 +394,7 @@ def resolve_colour(
         g = ground[row, col]
         premultiplied = wp.vec3(c[0], c[1], c[2]) * c[3] + wp.vec3(g[0], g[1], g[2]) * (g[3] * (1.0 - c[3]))
         alpha = c[3] + g[3] * (1.0 - c[3])
-        rgb = premultiplied + background * (1.0 - alpha)
-        if channels == 4:
-            rgb = wp.vec3(0.0)
-            if alpha > 0.0:
-                rgb = premultiplied / alpha
+        rgb = over_background(premultiplied, alpha, background, channels)
         store_pixel(image, row * colour.shape[1] + col, channels, rgb, alpha)
         return
     c = colour[row, col]
