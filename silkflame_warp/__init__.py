@@ -19,11 +19,11 @@ _checkout = _Path(__file__).resolve().parent.parent
 if not (_Path(__file__).parent / "kernels").is_dir() and (_checkout / "kernels" / "__init__.py").is_file():
     __path__.append(str(_checkout))
 
-from .params import Cloth, Collider, FlameParams, ParamError
-from .reference import NumpySimulator
-from .scene import Scene, builtin_scenes
-from .simulator import SimulationError, Simulator, resolve_device
-from .topology import Topology
+from .params import Cloth, Collider, FlameParams, ParamError  # noqa: E402 - after the path set-up above
+from .reference import NumpySimulator  # noqa: E402 - after the path set-up above
+from .scene import Scene, builtin_scenes  # noqa: E402 - after the path set-up above
+from .simulator import SimulationError, Simulator, resolve_device  # noqa: E402 - after the path set-up above
+from .topology import Topology  # noqa: E402 - after the path set-up above
 
 try:
     __version__ = version("silkflame-warp")

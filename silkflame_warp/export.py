@@ -44,7 +44,8 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     if suffix == ".npz":
         return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
                          start_frame=sim.frame)
-    raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; use one of: {', '.join(OUTPUT_SUFFIXES)}")
+    raise ParamError(f"output {path}: unknown format {suffix or '(no suffix)'!r}; "
+                     f"use one of: {', '.join(OUTPUT_SUFFIXES)}")
 
 
 def write_frame(writer, sim: Simulator, velocities: bool = False) -> None:

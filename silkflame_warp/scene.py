@@ -347,5 +347,6 @@ def _per_flame_value(key: str, value: Any, n_flames: int, rng: np.random.Generat
     except (TypeError, ValueError):
         raise ParamError(f"params.{key}: min and max must be {'3-vectors' if shape[1:] else 'numbers'}") from None
     if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo <= hi).all()):
-        raise ParamError(f"params.{key}: range min = {value['min']!r}, max = {value['max']!r} must be finite with min <= max")
+        raise ParamError(f"params.{key}: range min = {value['min']!r}, max = {value['max']!r} "
+                         "must be finite with min <= max")
     return rng.uniform(lo, hi, size=shape)

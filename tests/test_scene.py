@@ -93,7 +93,8 @@ def test_offsets_layout_and_missing_scene(tmp_path):
         (FlameParams(damping=-1.0), r"damping = -1\.0 for flame 0: must be >= 0"),
         (FlameParams(mass=float("nan")), r"mass = nan for flame 0"),
         (FlameParams(rest_length=[1.0, 0.0]), r"rest_length = 0\.0 for flame 1"),
-        (FlameParams(wind=[[0, 0, 1], [0, float("inf"), 0]]), r"wind = \[0\.0, inf, 0\.0\] for flame 1: must be a finite number"),
+        (FlameParams(wind=[[0, 0, 1], [0, float("inf"), 0]]),
+         r"wind = \[0\.0, inf, 0\.0\] for flame 1: must be a finite number"),
         (FlameParams(phase=[0.0, 1.0, 2.0]), r"phase has shape \(3,\)"),
     ],
 )
