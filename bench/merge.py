@@ -1,6 +1,6 @@
 """Combine ``bench.json`` files from runs on different machines into one plot and a Markdown table.
 
-Ratios are only ever taken within one run (one machine, one session): the table shows each
+Ratios are only ever taken within one run (one machine, one invocation): the table shows each
 run's own figures side by side, and a ratio column per run against that run's peers.
 
     python -m bench.merge cpu/bench.json gpu/bench.json --out DIR   # DIR/bench.png, table printed
