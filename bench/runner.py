@@ -4,7 +4,10 @@ Reproduces the report's experiment (frames/s against number of flames, 1, 4, 9 .
 seed workload, extends it to large flame counts, and measures, in the same run on the same
 machine, the peers a user might pick instead:
 
-* ``warp``: :class:`silkflame_warp.Simulator` (ours), on each device.
+* ``warp``: :class:`silkflame_warp.Simulator` (ours, the reference variant), on each device.
+* ``warp-fused``: ours with ``variant="fused"``: every frame of a ``step`` call in one launch,
+  one thread per flame (on the CPU one launch per core). Its speed is reported only where its
+  motion agrees with the reference variant's (same check as the peers').
 * ``numpy``: :class:`silkflame_warp.NumpySimulator`, the same model in vectorised NumPy, float64,
   on the CPU.
 * ``newton``: Newton's ``SolverSemiImplicit`` on the same grids, springs, pinning and forces
@@ -77,7 +80,7 @@ class Case:
     """One measurement: an implementation on a device at a flame count, in a mode.
 
     Attributes:
-        impl: ``"warp"`` (ours), ``"numpy"`` or ``"newton"``.
+        impl: ``"warp"`` (ours), ``"warp-fused"`` (ours, fused variant), ``"numpy"`` or ``"newton"``.
         device: Warp device alias (``"cpu"``, ``"cuda:0"``).
         flames: Number of flames.
         mode: ``"sim"``, ``"sim+usd"`` or ``"sim+render"``.
@@ -182,7 +185,10 @@ def bytes_per_point(topology: Topology) -> dict:
     springs_per_point = topology.n_springs / topology.n_points
     per_spring = 2 * 12 + 2 * 12 + 8 + 4 + 12 + 12 + 4 + 2 * 24
     per_point = 12 + (12 + 12 + 12 + 4 + 4 + 4 + 12 + 12 + 8) + 2 * 12
+    fused_spring = 2 * 12 + 2 * 12 + 8 + 4 + 2 * 24  # flame parameters stay in registers
+    fused_point = 12 + (12 + 12 + 12 + 4) + 2 * 12
     return {"minimum": MIN_BYTES_PER_POINT, "touched": per_point + springs_per_point * per_spring,
+            "touched_fused": fused_point + springs_per_point * fused_spring,
             "arithmetic": {
                 "minimum": "read + write of position and velocity, float32 vec3: 4 x 12 = 48 B/point",
                 "touched": f"zero force 12 + integrate (read f, x, v 36; pin 4; flame mass, buoyancy, wind, "
@@ -190,6 +196,10 @@ def bytes_per_point(topology: Topology) -> dict:
                            f"{springs_per_point:g} springs/point x {per_spring} B/spring (x, v of both ends 48; "
                            "endpoints 8; family 4; flame stiffness, rest length 24, damping 4; two atomic "
                            "read-modify-writes of force 48)",
+                "touched_fused": f"fused step: zero force 12 + integrate (read f, x, v 36; pin 4; write x, v 24) = "
+                                 f"{fused_point} B/point, plus {springs_per_point:g} springs/point x {fused_spring} "
+                                 "B/spring (x, v of both ends 48; endpoints 8; family 4; two read-modify-writes "
+                                 "of force 48); a flame's rows stay in cache over a launch's steps",
                 "bandwidth": "copy bandwidth: bytes read + written per second of a large copy "
                              "(wp.copy on CUDA, numpy.copyto on the CPU), median of repeats"}}
 
@@ -230,8 +240,9 @@ class Runner:
         self.case = case
         self.device = wp.get_device(case.device)
         start = time.perf_counter()
-        if case.impl == "warp":
-            self.sim = sf.Simulator(scene, device=self.device)
+        if case.impl in ("warp", "warp-fused"):
+            variant = "fused" if case.impl == "warp-fused" else "reference"
+            self.sim = sf.Simulator(scene, device=self.device, variant=variant)
         elif case.impl == "numpy":
             self.sim = sf.NumpySimulator(scene, dtype=np.float64)
         elif case.impl == "newton":
@@ -262,6 +273,10 @@ def compile_modules(impl: str, device: wp.context.Device) -> float:
         from silkflame_warp.kernels import integrate, springs
 
         modules = [springs, integrate]
+    elif impl == "warp-fused":
+        from silkflame_warp.kernels import fused
+
+        modules = [fused]
     else:
         newton_peer.NewtonSimulator(seed_scene(1), device=device)
         modules = [newton_peer, importlib.import_module("newton._src.solvers.semi_implicit.kernels_particle"),
@@ -388,10 +403,18 @@ def _measure_render(case: Case, opts) -> dict:
 
 
 def agreement(device: str, impl: str) -> dict:
-    """Max position difference between ``impl`` and ours after the same frames of a few flames."""
+    """Max position difference between ``impl`` and ours after the same frames of a few flames.
+
+    ``impl`` is a peer or ``"warp-fused"`` (ours, fused variant: stepped in one call of all the frames).
+    """
     scene = seed_scene(AGREEMENT_FLAMES)
     ours = sf.Simulator(scene, device=device)
-    other = newton_peer.NewtonSimulator(scene, device=device) if impl == "newton" else sf.NumpySimulator(scene)
+    if impl == "newton":
+        other = newton_peer.NewtonSimulator(scene, device=device)
+    elif impl == "warp-fused":
+        other = sf.Simulator(scene, device=device, variant="fused")
+    else:
+        other = sf.NumpySimulator(scene)
     ours.step(AGREEMENT_FRAMES)
     other.step(AGREEMENT_FRAMES)
     theirs = other.positions() if impl == "newton" else other.positions(local=True)
@@ -409,7 +432,7 @@ def bytes_estimate(impl: str, flames: int) -> tuple[float, float]:
     its builder, which holds Python lists until ``finalize``.
     """
     points, springs = 100 * flames, 180 * flames
-    if impl == "warp":
+    if impl in ("warp", "warp-fused"):
         return points * 36.0 + flames * 64.0, 0.0
     if impl == "numpy":
         return points * 300.0 + springs * 600.0, 0.0
@@ -477,11 +500,13 @@ def table(doc: dict) -> str:
     cols = [(f"rpt {m[-1]}", ("report", m)) for m in report["fps"]]
     for alias in devices:
         cols.append((f"warp {alias}", ("warp", alias)))
+        cols.append((f"fused {alias}", ("warp-fused", alias)))
         if alias == "cpu":
             cols.append(("numpy cpu", ("numpy", "cpu")))
         cols.append((f"newton {alias}", ("newton", alias)))
-    ratios = [(f"{a}/numpy", ("numpy", "cpu", a)) for a in devices] + [(f"{a}/newton", ("newton", a, a))
-                                                                      for a in devices]
+    ratios = [(f"{name}{a}/{peer}", (impl, peer, peer_device, a))
+              for impl, name in (("warp", ""), ("warp-fused", "fused "))
+              for peer, peer_device in (("numpy", "cpu"), ("newton", None)) for a in devices]
     width = max(10, *(len(c[0]) + 1 for c in cols + ratios))
     lines.append("")
     lines.append(f"{'flames':>8}" + "".join(f"{c[0]:>{width}}" for c in cols + ratios))
@@ -495,8 +520,8 @@ def table(doc: dict) -> str:
                 r = _lookup(results, impl, key, n)
                 fps = r["fps"]["median"] if r else None
             cells.append(_fmt(fps))
-        for _, (peer, peer_device, alias) in ratios:
-            ours, theirs = _lookup(results, "warp", alias, n), _lookup(results, peer, peer_device, n)
+        for _, (impl, peer, peer_device, alias) in ratios:
+            ours, theirs = _lookup(results, impl, alias, n), _lookup(results, peer, peer_device or alias, n)
             cells.append(f"{ours['fps']['median'] / theirs['fps']['median']:.2f}x" if ours and theirs else "-")
         lines.append(f"{n:>8}" + "".join(f"{c:>{width}}" for c in cells))
 
@@ -507,12 +532,13 @@ def table(doc: dict) -> str:
         if r["mode"] != "sim":
             continue
         setup = f"{r['build_s']:.3g} / {r['first_frames_s']:.3g}"
-        lines.append(f"  {r['impl']:<7}{r['device']:<8}{r['flames']:>9} flames  {_fmt(r['fps']['min']):>10} - "
+        lines.append(f"  {r['impl']:<11}{r['device']:<8}{r['flames']:>9} flames  {_fmt(r['fps']['min']):>10} - "
                      f"{_fmt(r['fps']['max']):<10} {r['point_updates_per_s']['median']:10.3g} pt/s  setup {setup}")
 
     lines += ["", ("roofline: minimum bytes/frame x frames/s over measured copy bandwidth "
               f"({doc['bytes_per_point']['minimum']} B/point minimum, "
-              f"{doc['bytes_per_point']['touched']:.0f} B/point touched by the current kernels)")]
+              f"{doc['bytes_per_point']['touched']:.0f} B/point touched by the reference kernels, "
+              f"{doc['bytes_per_point']['touched_fused']:.0f} by the fused one)")]
     for alias, d in doc["devices"].items():
         bw = d["copy_bandwidth"]["bytes_per_s"]
         lines.append(f"  {alias}: copy bandwidth {bw['median'] / 1e9:.1f} GB/s (min {bw['min'] / 1e9:.1f}, "
@@ -520,7 +546,8 @@ def table(doc: dict) -> str:
     for r in results:
         if "roofline" in r:
             f = r["roofline"]
-            lines.append(f"  warp {r['device']:<8}{r['flames']:>9} flames  {f['min_bytes_per_s'] / 1e9:8.2f} GB/s  "
+            lines.append(f"  {r['impl']:<11}{r['device']:<8}{r['flames']:>9} flames  "
+                         f"{f['min_bytes_per_s'] / 1e9:8.2f} GB/s  "
                          f"fraction {f['fraction']:.3f} (touched {f['touched_fraction']:.3f})")
 
     lines += ["", "simulate + output (ours), frames/s including the output; compare with sim-only above"]
@@ -560,15 +587,16 @@ def plot(doc: dict, path: Path) -> str | None:
     fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
     for m, fps in report["fps"].items():
         ax.plot(report["flames"], fps, "--", marker=".", label=f"report {m}: {report['machines'][m]} (render loop)")
-    styles = {"warp": "-", "numpy": ":", "newton": ":"}
-    for impl in ("warp", "numpy", "newton"):
+    styles = {"warp": "-", "warp-fused": "-.", "numpy": ":", "newton": ":"}
+    for impl in ("warp", "warp-fused", "numpy", "newton"):
         for alias in doc["devices"]:
             rows = sorted((r for r in results if r["impl"] == impl and r["device"] == alias and r["mode"] == "sim"),
                           key=lambda r: r["flames"])
             if rows:
-                name = "ours (warp)" if impl == "warp" else impl
+                name = {"warp": "ours (warp)", "warp-fused": "ours (warp, fused)"}.get(impl, impl)
+                mine = impl.startswith("warp")
                 ax.plot([r["flames"] for r in rows], [r["fps"]["median"] for r in rows], styles[impl],
-                        marker="o" if impl == "warp" else "s", linewidth=2 if impl == "warp" else 1.5,
+                        marker="o" if mine else "s", linewidth=2 if mine else 1.5,
                         label=f"{name} {alias}: {doc['devices'][alias]['name']} (simulation)")
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -680,14 +708,15 @@ def main(argv=None) -> dict:
     # compile first, reported separately: then no case's build or first frames include it
     doc["compile_s"] = []
     for alias, device in devices.items():
-        impls = ["warp"] + (["newton"] if newton_ok and "newton" in args.peers else [])
+        impls = ["warp", "warp-fused"] + (["newton"] if newton_ok and "newton" in args.peers else [])
         for impl in impls:
             doc["compile_s"].append({"impl": impl, "device": alias, "seconds": compile_modules(impl, device),
                                      "what": "Warp modules compiled, or loaded from the kernel cache"
                                      + ("; includes building a one-flame model" if impl == "newton" else "")})
 
     # peer agreement next: speed is reported only where the motion agrees
-    checks = [("numpy", "cpu")] if "numpy" in args.peers and "cpu" in devices else []
+    checks = [("warp-fused", a) for a in devices]
+    checks += [("numpy", "cpu")] if "numpy" in args.peers and "cpu" in devices else []
     checks += [("newton", a) for a in devices] if newton_ok and "newton" in args.peers else []
     agreed = {}
     for impl, alias in checks:
@@ -699,6 +728,7 @@ def main(argv=None) -> dict:
     for alias, device in devices.items():
         for n in flame_counts(args, device):
             cases.append(Case("warp", alias, n))
+            cases.append(Case("warp-fused", alias, n))
             if "numpy" in args.peers and device.is_cpu:
                 cases.append(Case("numpy", alias, n))
             if "newton" in args.peers and newton_ok:
@@ -724,14 +754,15 @@ def main(argv=None) -> dict:
             doc["skipped"].append({"impl": case.impl, "device": case.device, "flames": case.flames,
                                    "mode": case.mode, "reason": f"failed: {type(e).__name__}: {e}"})
             continue
-        if case.impl == "warp" and case.mode == "sim":
+        if case.impl in ("warp", "warp-fused") and case.mode == "sim":
             bw = doc["devices"][case.device]["copy_bandwidth"]["bytes_per_s"]["median"]
             points = case.flames * topology.n_points
             moved = bpp["minimum"] * points * row["fps"]["median"]
+            touched = bpp["touched_fused" if case.impl == "warp-fused" else "touched"]
             row["roofline"] = {"min_bytes_per_frame": bpp["minimum"] * points,
-                               "touched_bytes_per_frame": bpp["touched"] * points,
+                               "touched_bytes_per_frame": touched * points,
                                "min_bytes_per_s": moved, "copy_bytes_per_s": bw, "fraction": moved / bw,
-                               "touched_fraction": bpp["touched"] * points * row["fps"]["median"] / bw}
+                               "touched_fraction": touched * points * row["fps"]["median"] / bw}
         doc["results"].append(row)
         if case.mode == "sim":
             last[key] = row

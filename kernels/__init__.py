@@ -5,6 +5,7 @@ Kernels are pure functions of their arguments, inputs first and outputs last. La
 """
 
 from .collide import collide_points, launch_collide_points
+from .fused import FusedStepper, advance_clock_by, launch_advance_clock_by, launch_step_flames, step_flames
 from .heat import launch_update_heat, update_heat
 from .integrate import (
     advance_clock,
@@ -27,12 +28,15 @@ from .raster import (
 from .springs import eval_spring_forces, launch_eval_spring_forces
 
 __all__ = [
+    "FusedStepper",
     "advance_clock",
+    "advance_clock_by",
     "collide_points",
     "draw_lines",
     "eval_spring_forces",
     "integrate_points",
     "launch_advance_clock",
+    "launch_advance_clock_by",
     "launch_collide_points",
     "launch_draw_lines",
     "launch_eval_spring_forces",
@@ -41,10 +45,12 @@ __all__ = [
     "launch_rasterize_triangles",
     "launch_resolve_blended",
     "launch_resolve_colour",
+    "launch_step_flames",
     "launch_update_heat",
     "project_points",
     "rasterize_triangles",
     "resolve_blended",
     "resolve_colour",
+    "step_flames",
     "update_heat",
 ]

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import (
+    FusedStepper,
     launch_advance_clock,
     launch_collide_points,
     launch_eval_spring_forces,
@@ -19,9 +20,12 @@ from .model import Model, State
 from .params import Collider, FlameParams, ParamError
 from .scene import Scene
 
-__all__ = ["SimulationError", "Simulator", "resolve_device"]
+__all__ = ["VARIANTS", "SimulationError", "Simulator", "resolve_device"]
 
 log = logging.getLogger("silkflame_warp")
+
+VARIANTS = ("reference", "fused")
+"""Step implementations a :class:`Simulator` can use."""
 
 
 class SimulationError(RuntimeError):
@@ -64,7 +68,15 @@ class Simulator:
     One step evaluates every spring of every flame in one launch (per edge, atomic adds),
     integrates every point of every flame in another, then (when the scene has them) resolves
     collider contact and updates temperatures. On CUDA the substeps of a frame are captured once
-    as a graph and replayed.
+    as a graph and replayed. This is the ``"reference"`` variant.
+
+    The ``"fused"`` variant (:mod:`silkflame_warp.kernels.fused`) runs every step of a
+    :meth:`step` call in one launch, one thread per flame, which adds its springs' forces into its
+    own force row without atomics (on the CPU, one launch per core, each over a slice of the
+    flames, from as many host threads). It covers the plain model only: for
+    a scene with colliders or the heat model the simulator uses the reference variant instead and
+    says so once in the log (:attr:`variant` tells which one runs). Results agree with the
+    reference variant's: bit for bit on the CPU, to rounding on CUDA.
 
     Colliders are placed before each frame, at where they are at the frame's end: keyed ones
     from their path, others where :meth:`move_collider` last put them. Their end velocities over
@@ -74,6 +86,10 @@ class Simulator:
     Args:
         scene: The flames to simulate.
         device: Where to run; see :func:`resolve_device`.
+        variant: ``"reference"`` (default) or ``"fused"``.
+
+    Raises:
+        ParamError: An unknown variant.
 
     Example:
         >>> sim = Simulator(Scene.grid(4), device="cpu")
@@ -82,15 +98,27 @@ class Simulator:
         (4, 100, 3)
     """
 
-    def __init__(self, scene: Scene, device: str | wp.context.Device | None = None):
+    def __init__(self, scene: Scene, device: str | wp.context.Device | None = None, variant: str = "reference"):
+        if variant not in VARIANTS:
+            raise ParamError(f"variant = {variant!r}: must be one of {', '.join(map(repr, VARIANTS))}")
         self.device = resolve_device(device)
         self.scene = scene
         self.model = Model(scene, self.device)
         self.state: State = self.model.state()
         self.frame = 0
         self._graph = None
+        self._fused = None
+        if variant == "fused" and (scene.heat or scene.colliders):
+            log.info("the fused variant covers neither colliders nor the heat model; using the reference variant")
+            variant = "reference"
+        if variant == "fused":
+            self._fused = FusedStepper(self.model, self.state, scene.sim_dt)
+        self.variant = variant
         self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
         self._reset_colliders()
+
+    variant: str
+    """The step implementation in use: ``"reference"`` or ``"fused"``."""
 
     @property
     def n_flames(self) -> int:
@@ -125,21 +153,27 @@ class Simulator:
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of ``scene.substeps`` integration steps each.
 
+        The fused variant advances them all in one launch (on the CPU, one per core).
+
         Raises:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
         """
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
-        for k in range(frames):
-            self._place_colliders(self.frame + k)
-            if self.device.is_cuda:
-                if self._graph is None:
-                    with wp.ScopedCapture(device=self.device) as capture:
-                        self._simulate_frame()
-                    self._graph = capture.graph
-                wp.capture_launch(self._graph)
-            else:
-                self._simulate_frame()
+        frames = int(frames)
+        if self._fused is not None:
+            self._fused.step(frames * self.scene.substeps)
+        else:
+            for k in range(frames):
+                self._place_colliders(self.frame + k)
+                if self.device.is_cuda:
+                    if self._graph is None:
+                        with wp.ScopedCapture(device=self.device) as capture:
+                            self._simulate_frame()
+                        self._graph = capture.graph
+                    wp.capture_launch(self._graph)
+                else:
+                    self._simulate_frame()
         self.frame += frames
         self._check_finite()
 

@@ -1,0 +1,190 @@
+"""A fused step for the plain model: many steps of every flame in one launch, one thread per flame.
+
+The reference path (:mod:`.springs`, :mod:`.integrate`) takes four launches per step: zero the
+forces, one thread per (flame, spring) adding each spring's force to its ends with atomics, one
+thread per (flame, point) integrating, and a clock tick. Here one thread owns one flame and runs
+every step asked for: per step it evaluates each spring once, from the positions and velocities
+before the step, and adds its force to both ends in the flame's own force row (no other thread
+writes that row, so there are no atomics), then integrates every point. The arithmetic and its
+order are the reference's (springs in index order, then the same integrator), so on the CPU,
+where the reference's atomics also run in spring order, the two paths agree bit for bit. On
+CUDA the reference's atomics add in any order; the paths then agree to rounding.
+
+Only the plain model is covered: no colliders, no heat model.
+
+On the CPU a launch's threads run one after another on one core. :class:`FusedStepper` splits
+the flames into one slice per core and launches the slices from that many host threads (a CPU
+launch does not hold Python's global interpreter lock), so the cores step disjoint flames at once.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from itertools import pairwise
+
+import warp as wp
+
+from .integrate import wind_is_on
+
+
+@wp.kernel
+def step_flames(
+    n_steps: int,
+    springs: wp.array(dtype=wp.vec2i),
+    spring_kind: wp.array(dtype=wp.int32),
+    point_free: wp.array(dtype=float),
+    stiffness: wp.array(dtype=wp.vec3),
+    rest_length: wp.array(dtype=wp.vec3),
+    damping: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    buoyancy: wp.array(dtype=float),
+    wind: wp.array(dtype=wp.vec3),
+    wind_on: wp.array(dtype=float),
+    wind_off: wp.array(dtype=float),
+    phase: wp.array(dtype=float),
+    clock: wp.array(dtype=wp.int64),
+    dt: wp.float64,
+    f: wp.array2d(dtype=wp.vec3),
+    x: wp.array2d(dtype=wp.vec3),
+    v: wp.array2d(dtype=wp.vec3),
+    first_nonfinite: wp.array(dtype=wp.int64),
+):
+    """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
+
+    One thread per flame. Per step: the flame's force row is zeroed; each spring (a, b), with
+    d = x_b - x_a, n = d / |d|, adds (k (|d| - L0) + c ((v_b - v_a) . n)) n to f_a and subtracts
+    it from f_b (a spring of zero length adds nothing), all from the positions and velocities
+    before the step; then every free point takes v <- v + dt (f + buoyancy + wind) / m,
+    x <- x + dt v, with the wind gated by :func:`~.integrate.wind_is_on`, and pinned points keep
+    their position with zero velocity. A free point whose new position is not finite records the
+    step in ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it
+    by ``n_steps`` afterwards (:func:`advance_clock_by`).
+    """
+    flame = wp.tid()
+    start = clock[0]
+    h = float(dt)
+    k = stiffness[flame]
+    rest = rest_length[flame]
+    c = damping[flame]
+    gain = h * inv_mass[flame]
+    lift = wp.vec3(0.0, buoyancy[flame], 0.0)
+    push = wind[flame]
+    on = wind_on[flame]
+    off = wind_off[flame]
+    shift = phase[flame]
+    n_points = x.shape[1]
+    for i in range(n_steps):
+        step = start + wp.int64(i)
+        for p in range(n_points):
+            f[flame, p] = wp.vec3(0.0)
+        for s in range(springs.shape[0]):
+            ends = springs[s]
+            a = ends[0]
+            b = ends[1]
+            d = x[flame, b] - x[flame, a]
+            length = wp.length(d)
+            if length != 0.0:
+                n = d / length
+                family = spring_kind[s]
+                magnitude = k[family] * (length - rest[family]) + c * wp.dot(v[flame, b] - v[flame, a], n)
+                force = magnitude * n
+                f[flame, a] = f[flame, a] + force
+                f[flame, b] = f[flame, b] - force
+        windy = wind_is_on(step, dt, shift, on, off)
+        for p in range(n_points):
+            if point_free[p] == 0.0:
+                v[flame, p] = wp.vec3(0.0)
+            else:
+                force = f[flame, p] + lift
+                if windy:
+                    force = force + push
+                vel = v[flame, p] + force * gain
+                pos = x[flame, p] + vel * h
+                if not wp.isfinite(pos):
+                    wp.atomic_min(first_nonfinite, flame, step)
+                v[flame, p] = vel
+                x[flame, p] = pos
+
+
+@wp.kernel
+def advance_clock_by(n_steps: int, clock: wp.array(dtype=wp.int64)):
+    """Count ``n_steps`` completed steps."""
+    clock[0] = clock[0] + wp.int64(n_steps)
+
+
+def launch_step_flames(model, state, n_steps: int, dt: float, flames: slice = slice(None)) -> None:
+    """Advance the flames ``flames`` (default all) by ``n_steps`` steps of ``dt`` seconds, in one launch.
+
+    ``model`` must be of the plain model (no colliders, no heat); ``state.f`` is overwritten.
+    The clock is not advanced (:func:`launch_advance_clock_by`), so several slices of the flames
+    can be stepped from the same clock reading.
+    """
+    lo, hi, _ = flames.indices(model.n_flames)
+    if n_steps <= 0 or hi <= lo:
+        return
+    wp.launch(step_flames, dim=hi - lo, inputs=_inputs(model, state, n_steps, dt, lo, hi),
+              outputs=_outputs(state, lo, hi), device=model.device)
+
+
+def launch_advance_clock_by(model, state, n_steps: int) -> None:
+    """Advance the step counter in ``state.clock`` by ``n_steps``."""
+    wp.launch(advance_clock_by, dim=1, inputs=[int(n_steps)], outputs=[state.clock], device=model.device)
+
+
+def _inputs(model, state, n_steps, dt, lo, hi) -> list:
+    per_flame = [a[lo:hi] for a in (model.stiffness, model.rest_length, model.damping, model.inv_mass,
+                                    model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase)]
+    return [int(n_steps), model.springs, model.spring_kind, model.point_free, *per_flame, state.clock,
+            wp.float64(dt)]
+
+
+def _outputs(state, lo, hi) -> list:
+    return [a[lo:hi] for a in (state.f, state.x, state.v, state.first_nonfinite)]
+
+
+class FusedStepper:
+    """Steps a model's flames with :func:`step_flames`, then advances the clock.
+
+    On CUDA every call is one launch of every flame (then the clock's). On the CPU the flames are
+    split into ``workers`` contiguous slices (default: one per core, at most one per flame), each
+    launched from its own host thread; the launches are recorded once, so a call only sets the
+    step count and runs them. The parameter and state arrays are rewritten in place elsewhere
+    (:meth:`~silkflame_warp.model.Model.set_params`, reset), so the recorded launches stay valid.
+
+    Args:
+        model: The model (plain: no colliders, no heat).
+        state: Its state.
+        dt: Seconds per step.
+        workers: Host threads on the CPU; ``None`` for one per core.
+    """
+
+    def __init__(self, model, state, dt: float, workers: int | None = None):
+        self.model, self.state, self.dt = model, state, dt
+        n = model.n_flames
+        workers = 1 if model.device.is_cuda else max(1, min(n, workers or os.cpu_count() or 1))
+        bounds = [n * i // workers for i in range(workers + 1)]
+        self._launches = [
+            wp.launch(step_flames, dim=hi - lo, inputs=_inputs(model, state, 0, dt, lo, hi),
+                      outputs=_outputs(state, lo, hi), device=model.device, record_cmd=True)
+            for lo, hi in pairwise(bounds) if hi > lo
+        ]
+        self._pool = ThreadPoolExecutor(len(self._launches)) if len(self._launches) > 1 else None
+
+    @property
+    def workers(self) -> int:
+        """How many launches (host threads on the CPU) a call makes."""
+        return len(self._launches)
+
+    def step(self, n_steps: int) -> None:
+        """Advance every flame by ``n_steps`` steps and the clock with them."""
+        if n_steps <= 0:
+            return
+        for launch in self._launches:
+            launch.set_param_at_index(0, int(n_steps))
+        if self._pool is None:
+            self._launches[0].launch()
+        else:
+            for done in [self._pool.submit(launch.launch) for launch in self._launches]:
+                done.result()
+        launch_advance_clock_by(self.model, self.state, n_steps)

@@ -1,0 +1,147 @@
+"""The fused step variant against the reference kernels and the float64 NumPy reference."""
+
+import logging
+
+import numpy as np
+import pytest
+from silkflame_warp.kernels import FusedStepper
+
+from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, SimulationError, Simulator
+
+
+def close(x, x_ref, rtol=1e-4):
+    """Agreement within ``rtol`` of the values and of their largest magnitude."""
+    np.testing.assert_allclose(x, x_ref, rtol=rtol, atol=rtol * np.abs(x_ref).max())
+
+
+def same(a, b, device):
+    """Bit for bit on the CPU (atomics run in spring order there); within 1e-4 on CUDA."""
+    if device == "cpu":
+        np.testing.assert_array_equal(a, b)
+    else:
+        close(a, b)
+
+
+def shear_flexion_scene():
+    """Nine flames of a shear + flexion cloth, every parameter that matters different per flame."""
+    n = 9
+    params = FlameParams(stiffness=np.linspace(60.0, 140.0, n), shear_stiffness=40.0, flexion_stiffness=15.0,
+                         damping=np.linspace(0.0, 0.4, n), buoyancy=np.linspace(2.0, 8.0, n),
+                         wind=(3.0, 0.0, -6.0), phase=np.linspace(0.0, 5.0, n), rest_length=np.linspace(0.6, 0.8, n))
+    return Scene(offsets=Scene.load("grid144").offsets[:n], params=params, substeps=2,
+                 cloth=Cloth(width=7, height=9, spacing=0.7, shear=True, flexion=True))
+
+
+SCENES = {"torch": lambda: Scene.load("torch"), "variety": lambda: Scene.load("variety"),
+          "shear_flexion": shear_flexion_scene}
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_fused_matches_reference_kernels_and_float64_numpy(device, name):
+    scene = SCENES[name]()
+    fused = Simulator(scene, device=device, variant="fused")
+    reference = Simulator(scene, device=device)
+    numpy_ref = NumpySimulator(scene)
+    assert fused.variant == "fused"
+    for frames in (50, 1, 49, 100):  # 200 frames, in calls of several sizes
+        fused.step(frames)
+        reference.step(frames)
+        numpy_ref.step(frames)
+        x = fused.positions(local=True)
+        same(x, reference.positions(local=True), device)
+        close(x, numpy_ref.positions(local=True))
+    same(fused.velocities(), reference.velocities(), device)
+    close(fused.velocities(), numpy_ref.v)
+    assert int(fused.state.clock.numpy()[0]) == 200 * scene.substeps
+    assert fused.frame == 200 and fused.time == pytest.approx(200 * scene.frame_dt)
+    assert np.abs(numpy_ref.x - numpy_ref.topology.rest_points).max() > 0.5  # it moved
+
+
+def test_pinned_row_never_moves(device):
+    sim = Simulator(Scene.load("variety"), device=device, variant="fused")
+    rest = sim.positions()
+    pinned = sim.model.topology.pinned
+    sim.step(400)
+    np.testing.assert_array_equal(sim.positions()[:, pinned], rest[:, pinned])
+    np.testing.assert_array_equal(sim.velocities()[:, pinned], 0.0)
+
+
+def test_wind_schedule_is_exact_at_boundaries(device):
+    """Frame by frame the wind is wholly on or off, on the same frames as the reference path."""
+    wind, frames = 20.0, 1300
+    scene = Scene.grid(1, FlameParams(stiffness=1e-9, damping=0.0, buoyancy=0.0, wind=(0.0, 0.0, wind), mass=2.0),
+                       cloth=Cloth(width=2, height=2))
+    sim = Simulator(scene, device=device, variant="fused")
+    vz = []
+    for _ in range(frames):
+        sim.step()
+        vz.append(sim.velocities()[0, 3, 2])
+    dv = np.diff(np.concatenate([[0.0], vz])) / (wind / 2.0 * scene.frame_dt)
+    np.testing.assert_allclose(dv, np.round(dv), atol=1e-3)
+    np.testing.assert_array_equal(np.round(dv).astype(bool), (np.arange(frames) % 600) < 100)
+    # all the frames in one call: the steps' clock readings inside the launch are the same
+    once, reference = Simulator(scene, device=device, variant="fused"), Simulator(scene, device=device)
+    once.step(frames)
+    reference.step(frames)
+    same(once.velocities(), reference.velocities(), device)
+    np.testing.assert_array_equal(once.velocities(), sim.velocities())
+
+
+def test_set_params_between_calls_takes_effect(device):
+    scene = Scene.grid(3, FlameParams(phase=[0.0, 2.0, 4.0]))
+    sim = Simulator(scene, device=device, variant="fused")
+    ref = NumpySimulator(scene)
+    sim.step(80)
+    ref.step(80)
+    change = {"buoyancy": np.array([6.0, 12.0, 1.0]), "wind": (5.0, 0.0, 0.0), "stiffness": 150.0}
+    sim.set_params(**change)
+    ref.set_params(**change)
+    sim.step(120)
+    ref.step(120)
+    np.testing.assert_allclose(sim.positions(), ref.positions(), rtol=1e-4, atol=2e-3)
+
+
+def test_nonfinite_positions_name_flame_and_frame(device):
+    sim = Simulator(Scene.grid(4), device=device, variant="fused")
+    sim.step(10)
+    x = sim.positions(local=True)
+    x[2, 55] = np.nan
+    sim.state.x.assign(x)
+    with pytest.raises(SimulationError, match=r"flame 2 .*frame 11\b"):
+        sim.step(5)
+
+
+def test_slices_of_flames_step_alike(device):
+    """However the flames are split into launches, every flame steps the same."""
+    scene = Scene.load("variety")
+    sims = [Simulator(scene, device=device, variant="fused") for _ in range(2)]
+    sims[1]._fused = FusedStepper(sims[1].model, sims[1].state, scene.sim_dt, workers=3)
+    assert sims[1]._fused.workers == (3 if device == "cpu" else 1)
+    for sim in sims:
+        sim.step(150)
+    np.testing.assert_array_equal(sims[0].positions(local=True), sims[1].positions(local=True))
+
+
+def test_reset_and_zero_frames(device):
+    sim = Simulator(Scene.load("variety"), device=device, variant="fused")
+    rest = sim.positions()
+    sim.step(0)
+    np.testing.assert_array_equal(sim.positions(), rest)
+    sim.step(150)
+    first = sim.positions()
+    sim.reset()
+    assert sim.time == 0.0 and sim.frame == 0 and int(sim.state.clock.numpy()[0]) == 0
+    np.testing.assert_array_equal(sim.positions(), rest)
+    sim.step(150)
+    np.testing.assert_array_equal(sim.positions(), first)
+
+
+def test_variant_is_validated_and_falls_back_for_heat_and_colliders(caplog):
+    with pytest.raises(ParamError, match="variant"):
+        Simulator(Scene.grid(1), device="cpu", variant="fast")
+    for name in ("hearth", "torch_sphere"):
+        with caplog.at_level(logging.INFO, logger="silkflame_warp"):
+            caplog.clear()
+            sim = Simulator(Scene.load(name), device="cpu", variant="fused")
+        assert sim.variant == "reference"
+        assert sum("reference variant" in r.getMessage() for r in caplog.records) == 1
