@@ -13,7 +13,8 @@ packaging). Everything runs on the CPU, so no device sync is involved. Each case
 run then ``--runs`` timed runs, each into a fresh folder; frames/s is frames / seconds, summarised
 as min / median / max, and every case's median is compared with UsdRenderer's from the same run.
 
-Cases: our ``UsdWriter`` to .usdc, .usda and .usdz, with and without velocities, and
+Cases: our ``UsdWriter`` to .usdc, .usda and .usdz: the same meshes with our materials and no
+lights (like for like), then with each flame's light (the default), then with velocities too; and
 ``warp.render.UsdRenderer`` to .usdc writing the same meshes (points in world space, the quads
 split into triangles), with the calls it is designed for: ``begin_frame``, ``render_mesh`` per
 flame, ``end_frame``, then ``save``. Size on disk is reported per frame without the textures
@@ -57,10 +58,10 @@ def simulate(n_flames: int, frames: int):
     return sim, positions, velocities
 
 
-def write_ours(path: Path, sim, positions, velocities, with_velocities: bool) -> None:
+def write_ours(path: Path, sim, positions, velocities, with_velocities: bool, lights: bool) -> None:
     model, scene = sim.model, sim.scene
     with UsdWriter(path, model.topology, model.offsets, textures=scene.textures,
-                   frame_dt=scene.frame_dt) as writer:
+                   frame_dt=scene.frame_dt, lights=lights) as writer:
         for f in range(len(positions)):
             writer.write(positions[f], velocities[f] if with_velocities else None)
 
@@ -133,20 +134,21 @@ def main(argv=None) -> None:
 
     rows = [measure("warp UsdRenderer", ".usdc",
                     lambda path: write_warp(path, sim, world, triangles), n_frames, args.runs)]
+    # Like for like first: the same meshes (plus our materials), no lights; then what the defaults add.
     for suffix in (".usdc", ".usda", ".usdz"):
-        for with_v in (False, True):
-            export = lambda path, v=with_v: write_ours(path, sim, positions, velocities, v)  # noqa: E731
-            rows.append(measure(f"UsdWriter{' + velocities' if with_v else ''}", suffix, export,
-                                n_frames, args.runs))
+        for with_v, lights in ((False, False), (False, True), (True, True)):
+            export = lambda path, v=with_v, l=lights: write_ours(path, sim, positions, velocities, v, l)  # noqa: E731
+            label = "UsdWriter" + (" + lights" if lights else "") + (" + velocities" if with_v else "")
+            rows.append(measure(label, suffix, export, n_frames, args.runs))
     base = rows[0]["fps_median"]
     for row in rows:
         row["x_usd_renderer"] = row["fps_median"] / base
 
     print(f"{sim.n_flames} flames x {n_frames} frames, median of {args.runs} runs after a warm-up")
-    print(f"{'writer':<26} {'file':<6} {'median fps':>11} {'min':>8} {'max':>8} {'x warp':>7} "
+    print(f"{'writer':<37} {'file':<6} {'median fps':>11} {'min':>8} {'max':>8} {'x warp':>7} "
           f"{'KiB/frame':>10} {'textures KiB':>13}")
     for r in rows:
-        print(f"{r['writer']:<26} {r['suffix']:<6} {r['fps_median']:>11,.1f} {r['fps_min']:>8,.1f} "
+        print(f"{r['writer']:<37} {r['suffix']:<6} {r['fps_median']:>11,.1f} {r['fps_min']:>8,.1f} "
               f"{r['fps_max']:>8,.1f} {r['x_usd_renderer']:>7.2f} {r['bytes_per_frame'] / 1024:>10,.1f} "
               f"{r['texture_bytes'] / 1024:>13,.1f}")
     from pxr import Usd

@@ -21,6 +21,8 @@ texture, in linear RGB, scaled so that its largest channel is 1.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .textures import load_texture
@@ -51,15 +53,19 @@ def light_radius(cloth) -> float:
 
 def texture_colours(textures) -> np.ndarray:
     """``(n, 3)`` light colour of each flame texture index: alpha-weighted mean, linear RGB, max channel 1."""
-    colours = {}
-    for k in sorted(set(np.asarray(textures).tolist())):
-        image = load_texture(int(k)).astype(np.float64) / 255.0
-        srgb = image[..., :3]
-        linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
-        alpha = image[..., 3:] if image.shape[2] == 4 else np.ones_like(srgb[..., :1])
-        mean = (linear * alpha).sum(axis=(0, 1)) / max(alpha.sum(), 1e-9)
-        colours[k] = mean / max(mean.max(), 1e-9)
-    return np.array([colours[k] for k in np.asarray(textures).tolist()])
+    return np.array([_texture_colour(int(k)) for k in np.asarray(textures).tolist()])
+
+
+@functools.cache
+def _texture_colour(index: int) -> np.ndarray:
+    image = load_texture(index).astype(np.float64) / 255.0
+    srgb = image[..., :3]
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    alpha = image[..., 3:] if image.shape[2] == 4 else np.ones_like(srgb[..., :1])
+    mean = (linear * alpha).sum(axis=(0, 1)) / max(alpha.sum(), 1e-9)
+    colour = mean / max(mean.max(), 1e-9)
+    colour.setflags(write=False)
+    return colour
 
 
 def flame_lights(positions: np.ndarray, speeds: np.ndarray, base_colour: np.ndarray, light_intensity: float,
