@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from silkflame_warp.kernels import FusedStepper
 
-from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, SimulationError, Simulator
+from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator
 
 
 def close(x, x_ref, rtol=1e-4):
@@ -57,15 +57,6 @@ def test_fused_matches_reference_kernels_and_float64_numpy(device, name):
     assert np.abs(numpy_ref.x - numpy_ref.topology.rest_points).max() > 0.5  # it moved
 
 
-def test_pinned_row_never_moves(device):
-    sim = Simulator(Scene.load("variety"), device=device, variant="fused")
-    rest = sim.positions()
-    pinned = sim.model.topology.pinned
-    sim.step(400)
-    np.testing.assert_array_equal(sim.positions()[:, pinned], rest[:, pinned])
-    np.testing.assert_array_equal(sim.velocities()[:, pinned], 0.0)
-
-
 def test_wind_schedule_is_exact_at_boundaries(device):
     """Frame by frame the wind is wholly on or off, on the same frames as the reference path."""
     wind, frames = 20.0, 1300
@@ -85,30 +76,6 @@ def test_wind_schedule_is_exact_at_boundaries(device):
     reference.step(frames)
     same(once.velocities(), reference.velocities(), device)
     np.testing.assert_array_equal(once.velocities(), sim.velocities())
-
-
-def test_set_params_between_calls_takes_effect(device):
-    scene = Scene.grid(3, FlameParams(phase=[0.0, 2.0, 4.0]))
-    sim = Simulator(scene, device=device, variant="fused")
-    ref = NumpySimulator(scene)
-    sim.step(80)
-    ref.step(80)
-    change = {"buoyancy": np.array([6.0, 12.0, 1.0]), "wind": (5.0, 0.0, 0.0), "stiffness": 150.0}
-    sim.set_params(**change)
-    ref.set_params(**change)
-    sim.step(120)
-    ref.step(120)
-    np.testing.assert_allclose(sim.positions(), ref.positions(), rtol=1e-4, atol=2e-3)
-
-
-def test_nonfinite_positions_name_flame_and_frame(device):
-    sim = Simulator(Scene.grid(4), device=device, variant="fused")
-    sim.step(10)
-    x = sim.positions(local=True)
-    x[2, 55] = np.nan
-    sim.state.x.assign(x)
-    with pytest.raises(SimulationError, match=r"flame 2 .*frame 11\b"):
-        sim.step(5)
 
 
 def test_slices_of_flames_step_alike(device):

@@ -78,9 +78,13 @@ def test_internal_forces_sum_to_zero(device, rng):
     np.testing.assert_allclose(torque / scale[:, None], 0.0, atol=1e-5)
 
 
-def test_pinned_row_never_moves(device):
+VARIANTS = pytest.mark.parametrize("variant", ["reference", "fused"])
+
+
+@VARIANTS
+def test_pinned_row_never_moves(device, variant):
     scene = Scene.load("variety")
-    sim = Simulator(scene, device=device)
+    sim = Simulator(scene, device=device, variant=variant)
     rest = sim.positions()
     pinned = sim.model.topology.pinned
     sim.step(400)
@@ -167,9 +171,10 @@ def test_warp_matches_float64_numpy_reference(device, scene_name, cloth):
     assert np.abs(x_ref - ref.topology.rest_points).max() > 0.5  # it moved: the comparison means something
 
 
-def test_set_params_takes_effect_next_frame_without_rebuild(device):
+@VARIANTS
+def test_set_params_takes_effect_next_frame_without_rebuild(device, variant):
     scene = Scene.grid(3, FlameParams(phase=[0.0, 2.0, 4.0]))
-    sim = Simulator(scene, device=device)
+    sim = Simulator(scene, device=device, variant=variant)
     ref = NumpySimulator(scene)
     sim.step(80)
     ref.step(80)
@@ -225,10 +230,11 @@ def test_stable_time_step_bound_holds(device, rng):
     assert np.abs(sim.positions(local=True)).max() < 20.0
 
 
-def test_nonfinite_positions_name_flame_and_frame(device):
+@VARIANTS
+def test_nonfinite_positions_name_flame_and_frame(device, variant):
     from silkflame_warp import SimulationError
 
-    sim = Simulator(Scene.grid(4), device=device)
+    sim = Simulator(Scene.grid(4), device=device, variant=variant)
     sim.step(10)
     x = sim.positions(local=True)
     x[2, 55] = np.nan
