@@ -26,6 +26,7 @@ from itertools import pairwise
 import warp as wp
 
 from .integrate import wind_is_on
+from .springs import spring_force
 
 
 @wp.kernel
@@ -82,15 +83,10 @@ def step_flames(
             ends = springs[s]
             a = ends[0]
             b = ends[1]
-            d = x[flame, b] - x[flame, a]
-            length = wp.length(d)
-            if length != 0.0:
-                n = d / length
-                family = spring_kind[s]
-                magnitude = k[family] * (length - rest[family]) + c * wp.dot(v[flame, b] - v[flame, a], n)
-                force = magnitude * n
-                f[flame, a] = f[flame, a] + force
-                f[flame, b] = f[flame, b] - force
+            family = spring_kind[s]
+            force = spring_force(x[flame, a], x[flame, b], v[flame, a], v[flame, b], k[family], rest[family], c)
+            f[flame, a] = f[flame, a] + force
+            f[flame, b] = f[flame, b] - force
         windy = wind_is_on(step, dt, shift, on, off)
         for p in range(n_points):
             if point_free[p] == 0.0:

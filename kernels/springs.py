@@ -5,6 +5,21 @@ from __future__ import annotations
 import warp as wp
 
 
+@wp.func
+def spring_force(xa: wp.vec3, xb: wp.vec3, va: wp.vec3, vb: wp.vec3, k: float, rest: float, c: float) -> wp.vec3:
+    """Force on endpoint a of a spring (a, b); endpoint b gets its negative.
+
+    With d = x_b - x_a and n = d / |d|: (k (|d| - L0) + c ((v_b - v_a) . n)) n. A spring of zero
+    length has no direction and gives zero.
+    """
+    d = xb - xa
+    length = wp.length(d)
+    if length == 0.0:
+        return wp.vec3(0.0)
+    n = d / length
+    return (k * (length - rest) + c * wp.dot(vb - va, n)) * n
+
+
 @wp.kernel
 def eval_spring_forces(
     x: wp.array2d(dtype=wp.vec3),
@@ -27,16 +42,9 @@ def eval_spring_forces(
     ends = springs[s]
     a = ends[0]
     b = ends[1]
-    d = x[flame, b] - x[flame, a]
-    length = wp.length(d)
-    if length == 0.0:
-        return
-    n = d / length
     kind = spring_kind[s]
-    magnitude = stiffness[flame][kind] * (length - rest_length[flame][kind]) + damping[flame] * wp.dot(
-        v[flame, b] - v[flame, a], n
-    )
-    force = magnitude * n
+    force = spring_force(x[flame, a], x[flame, b], v[flame, a], v[flame, b], stiffness[flame][kind],
+                         rest_length[flame][kind], damping[flame])
     wp.atomic_add(f, flame, a, force)
     wp.atomic_sub(f, flame, b, force)
 
