@@ -134,7 +134,7 @@ class NewtonSimulator:
                           wp.float64(dt)],
                   outputs=[state_in.particle_f], device=self.device)
         self.solver.step(state_in, state_out, self.control, None, dt)
-        wp.launch(advance_clock, dim=1, outputs=[self.clock], device=self.device)
+        wp.launch(advance_clock, dim=1, inputs=[1], outputs=[self.clock], device=self.device)
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of one solver step each."""

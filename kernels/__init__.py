@@ -5,7 +5,7 @@ Kernels are pure functions of their arguments, inputs first and outputs last. La
 """
 
 from .collide import collide_points, launch_collide_points
-from .fused import FusedStepper, advance_clock_by, launch_advance_clock_by, launch_step_flames, step_flames
+from .fused import FusedStepper, launch_step_flames, step_flames
 from .heat import launch_update_heat, update_heat
 from .integrate import (
     advance_clock,
@@ -30,13 +30,11 @@ from .springs import eval_spring_forces, launch_eval_spring_forces
 __all__ = [
     "FusedStepper",
     "advance_clock",
-    "advance_clock_by",
     "collide_points",
     "draw_lines",
     "eval_spring_forces",
     "integrate_points",
     "launch_advance_clock",
-    "launch_advance_clock_by",
     "launch_collide_points",
     "launch_draw_lines",
     "launch_eval_spring_forces",

@@ -25,7 +25,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .integrate import wind_is_on
+from .integrate import launch_advance_clock, wind_is_on
 from .springs import spring_force
 
 
@@ -60,7 +60,7 @@ def step_flames(
     x <- x + dt v, with the wind gated by :func:`~.integrate.wind_is_on`, and pinned points keep
     their position with zero velocity. A free point whose new position is not finite records the
     step in ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it
-    by ``n_steps`` afterwards (:func:`advance_clock_by`).
+    by ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
     """
     flame = wp.tid()
     start = clock[0]
@@ -103,17 +103,11 @@ def step_flames(
                 x[flame, p] = pos
 
 
-@wp.kernel
-def advance_clock_by(n_steps: int, clock: wp.array(dtype=wp.int64)):
-    """Count ``n_steps`` completed steps."""
-    clock[0] = clock[0] + wp.int64(n_steps)
-
-
 def launch_step_flames(model, state, n_steps: int, dt: float, flames: slice = slice(None)) -> None:
     """Advance the flames ``flames`` (default all) by ``n_steps`` steps of ``dt`` seconds, in one launch.
 
     ``model`` must be of the plain model (no colliders, no heat); ``state.f`` is overwritten.
-    The clock is not advanced (:func:`launch_advance_clock_by`), so several slices of the flames
+    The clock is not advanced (:func:`~.integrate.launch_advance_clock`), so several slices of the flames
     can be stepped from the same clock reading.
     """
     lo, hi, _ = flames.indices(model.n_flames)
@@ -121,11 +115,6 @@ def launch_step_flames(model, state, n_steps: int, dt: float, flames: slice = sl
         return
     wp.launch(step_flames, dim=hi - lo, inputs=_inputs(model, state, n_steps, dt, lo, hi),
               outputs=_outputs(state, lo, hi), device=model.device)
-
-
-def launch_advance_clock_by(model, state, n_steps: int) -> None:
-    """Advance the step counter in ``state.clock`` by ``n_steps``."""
-    wp.launch(advance_clock_by, dim=1, inputs=[int(n_steps)], outputs=[state.clock], device=model.device)
 
 
 def _inputs(model, state, n_steps, dt, lo, hi) -> list:
@@ -183,4 +172,4 @@ class FusedStepper:
         else:
             for done in [self._pool.submit(launch.launch) for launch in self._launches]:
                 done.result()
-        launch_advance_clock_by(self.model, self.state, n_steps)
+        launch_advance_clock(self.model, self.state, n_steps)

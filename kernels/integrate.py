@@ -71,9 +71,9 @@ def integrate_points(
 
 
 @wp.kernel
-def advance_clock(clock: wp.array(dtype=wp.int64)):
-    """Count one completed step. The clock lives on the device so a captured graph can replay."""
-    clock[0] = clock[0] + wp.int64(1)
+def advance_clock(n_steps: int, clock: wp.array(dtype=wp.int64)):
+    """Count ``n_steps`` completed steps. The clock lives on the device so a captured graph can replay."""
+    clock[0] = clock[0] + wp.int64(n_steps)
 
 
 def launch_integrate_points(model, state, dt: float) -> None:
@@ -102,6 +102,6 @@ def launch_integrate_points(model, state, dt: float) -> None:
     )
 
 
-def launch_advance_clock(model, state) -> None:
-    """Advance the step counter in ``state.clock`` by one."""
-    wp.launch(advance_clock, dim=1, outputs=[state.clock], device=model.device)
+def launch_advance_clock(model, state, n_steps: int = 1) -> None:
+    """Advance the step counter in ``state.clock`` by ``n_steps``."""
+    wp.launch(advance_clock, dim=1, inputs=[int(n_steps)], outputs=[state.clock], device=model.device)
