@@ -38,7 +38,7 @@ from typing import Self
 import numpy as np
 
 from .params import FlameParams, ParamError
-from .scene import Scene
+from .scene import Scene, grid_offsets
 from .simulator import SimulationError, Simulator
 
 __all__ = ["Viewer", "flame_counts"]
@@ -329,10 +329,9 @@ class Viewer:
             if n == old.n_flames:
                 return
             params = FlameParams(**{k: _per_flame(v, n) for k, v in self.sim.model.params.items()})
-            keep = {k: getattr(old, k) for k in ("frame_dt", "substeps", "frames", "seed", "name", "description",
-                                                  "textured", "sequencing")}
-            self._rebuild(lambda: Scene.grid(n, params, _separation(old.offsets), cloth=old.cloth, **keep),
-                          reframe=True)
+            # everything else of the scene (time step, look, heat, colliders) carries over
+            self._rebuild(lambda: dataclasses.replace(old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth),
+                                                      params=params, textures=None), reframe=True)
 
     def _on_seed(self) -> None:
         if self._syncing:

@@ -100,6 +100,14 @@ def test_flame_count_and_seed_rebuild_the_scene(viewer):
     assert not np.array_equal(viewer.sim.scene.textures, textures)
 
 
+def test_flame_count_keeps_the_rest_of_the_scene(viewer):
+    viewer.scene_path.value = "hearth"
+    viewer.load_button.value = True
+    assert viewer.sim.scene.heat
+    viewer.flames.value = "4"
+    assert viewer.sim.n_flames == 4 and viewer.sim.scene.heat and viewer.sim.scene.name == "hearth"
+
+
 def test_load_scene_and_export(viewer, tmp_path):
     viewer.scene_path.value = "variety"
     viewer.load_button.value = True
