@@ -82,8 +82,10 @@ class FrameWriter:
     the block normally closes the writer and an exception aborts it.
     """
 
-    def write(self, positions, velocities=None) -> None:
-        """Append one frame of local positions (and optionally velocities), ``(n_flames, n_points, 3)``."""
+    def write(self, positions, velocities=None, *, temperatures=None, colliders=None) -> None:
+        """Append one frame: local positions ``(n_flames, n_points, 3)`` and, optionally, velocities
+        of that shape, temperatures ``(n_flames, n_points)`` and collider geometry; a format stores
+        what it can hold."""
         raise NotImplementedError
 
     def close(self) -> Path:

@@ -49,15 +49,10 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
 
 
 def write_frame(writer, sim: Simulator, velocities: bool = False) -> None:
-    """Write ``sim``'s current frame: positions, and for USD its temperatures and colliders."""
-    from .npz import NpzWriter
-
-    v = sim.velocities() if velocities else None
-    if isinstance(writer, NpzWriter):
-        writer.write(sim.positions(local=True), v)
-        return
+    """Write ``sim``'s current frame: positions, and its temperatures and colliders where it has them."""
     scene = sim.scene
-    writer.write(sim.positions(local=True), v, temperatures=sim.temperatures() if scene.heat else None,
+    writer.write(sim.positions(local=True), sim.velocities() if velocities else None,
+                 temperatures=sim.temperatures() if scene.heat else None,
                  colliders=sim.collider_geometry() if scene.colliders else None)
 
 

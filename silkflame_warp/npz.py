@@ -61,8 +61,9 @@ class NpzWriter(FrameWriter):
             self._stream, {"descr": "<f4", "fortran_order": False, "shape": (frames, n_flames, n_points, 3)}
         )
 
-    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None) -> None:
-        """Append one frame of local-frame positions ``(n_flames, n_points, 3)``."""
+    def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *, temperatures=None,
+              colliders=None) -> None:
+        """Append one frame of local-frame positions ``(n_flames, n_points, 3)``; the rest is not stored."""
         if self._written >= self._frames:
             raise ValueError(f"all {self._frames} frames have already been written")
         world = (positions + self._offsets[:, None, :]).astype("<f4")
