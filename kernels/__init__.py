@@ -9,6 +9,8 @@ from .fused import FusedStepper, launch_step_flames, step_flames
 from .heat import launch_update_heat, update_heat
 from .integrate import (
     advance_clock,
+    earliest_nonfinite,
+    earliest_nonfinite_step,
     integrate_points,
     launch_advance_clock,
     launch_integrate_points,
@@ -26,12 +28,16 @@ from .raster import (
     resolve_colour,
 )
 from .springs import eval_spring_forces, launch_eval_spring_forces
+from .tiled import TiledStepper, step_flames_tiled
 
 __all__ = [
     "FusedStepper",
+    "TiledStepper",
     "advance_clock",
     "collide_points",
     "draw_lines",
+    "earliest_nonfinite",
+    "earliest_nonfinite_step",
     "eval_spring_forces",
     "integrate_points",
     "launch_advance_clock",
@@ -50,5 +56,6 @@ __all__ = [
     "resolve_blended",
     "resolve_colour",
     "step_flames",
+    "step_flames_tiled",
     "update_heat",
 ]

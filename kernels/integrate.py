@@ -76,6 +76,18 @@ def advance_clock(n_steps: int, clock: wp.array(dtype=wp.int64)):
     clock[0] = clock[0] + wp.int64(n_steps)
 
 
+@wp.kernel
+def earliest_nonfinite(first_nonfinite: wp.array(dtype=wp.int64), no_step: wp.int64,
+                       earliest: wp.array(dtype=wp.int64)):
+    """Lower ``earliest[0]`` to the earliest step recorded in ``first_nonfinite`` (one thread per flame).
+
+    Flames that recorded none hold ``no_step`` and are skipped, so only a failure touches ``earliest``.
+    """
+    step = first_nonfinite[wp.tid()]
+    if step != no_step:
+        wp.atomic_min(earliest, 0, step)
+
+
 def launch_integrate_points(model, state, dt: float) -> None:
     """Integrate every point of every flame over one step of ``dt`` seconds."""
     wp.launch(
@@ -105,3 +117,14 @@ def launch_integrate_points(model, state, dt: float) -> None:
 def launch_advance_clock(model, state, n_steps: int = 1) -> None:
     """Advance the step counter in ``state.clock`` by ``n_steps``."""
     wp.launch(advance_clock, dim=1, inputs=[int(n_steps)], outputs=[state.clock], device=model.device)
+
+
+def earliest_nonfinite_step(state, no_step: int, earliest: wp.array) -> int:
+    """The earliest step at which any flame went non-finite, or ``no_step``; reads one number back.
+
+    ``earliest`` is a one-element int64 device array to work in.
+    """
+    earliest.fill_(no_step)
+    wp.launch(earliest_nonfinite, dim=len(state.first_nonfinite), inputs=[state.first_nonfinite, no_step],
+              outputs=[earliest], device=earliest.device)
+    return int(earliest.numpy()[0])

@@ -10,6 +10,8 @@ import warp as wp
 
 from .kernels import (
     FusedStepper,
+    TiledStepper,
+    earliest_nonfinite_step,
     launch_advance_clock,
     launch_collide_points,
     launch_eval_spring_forces,
@@ -24,7 +26,7 @@ __all__ = ["VARIANTS", "SimulationError", "Simulator", "resolve_device"]
 
 log = logging.getLogger("silkflame_warp")
 
-VARIANTS = ("reference", "fused")
+VARIANTS = ("reference", "fused", "tiled")
 """Step implementations a :class:`Simulator` can use."""
 
 
@@ -73,10 +75,18 @@ class Simulator:
     The ``"fused"`` variant (:mod:`silkflame_warp.kernels.fused`) runs every step of a
     :meth:`step` call in one launch, one thread per flame, which adds its springs' forces into its
     own force row without atomics (on the CPU, one launch per core, each over a slice of the
-    flames, from as many host threads). It covers the plain model only: for
-    a scene with colliders or the heat model the simulator uses the reference variant instead and
-    says so once in the log (:attr:`variant` tells which one runs). Results agree with the
-    reference variant's: bit for bit on the CPU, to rounding on CUDA.
+    flames, from as many host threads). Results agree with the reference variant's: bit for bit
+    on the CPU, to rounding on CUDA. It is the fastest variant on the CPU.
+
+    The ``"tiled"`` variant (:mod:`silkflame_warp.kernels.tiled`) also runs every step of a call in
+    one launch, with one thread block per flame that keeps the flame's points in shared memory
+    and gathers each point's spring forces from its neighbours: device memory is read and written
+    once per call, not once per step. Results agree with the reference variant's to rounding. It
+    is the fastest variant on CUDA.
+
+    Both cover the plain model only: for a scene with colliders or the heat model the simulator
+    uses the reference variant instead and says so once in the log (:attr:`variant` tells which
+    one runs).
 
     Colliders are placed before each frame, at where they are at the frame's end: keyed ones
     from their path, others where :meth:`move_collider` last put them. Their end velocities over
@@ -86,7 +96,7 @@ class Simulator:
     Args:
         scene: The flames to simulate.
         device: Where to run; see :func:`resolve_device`.
-        variant: ``"reference"`` (default) or ``"fused"``.
+        variant: ``"reference"`` (default), ``"fused"`` or ``"tiled"``.
 
     Raises:
         ParamError: An unknown variant.
@@ -107,18 +117,19 @@ class Simulator:
         self.state: State = self.model.state()
         self.frame = 0
         self._graph = None
-        self._fused = None
-        if variant == "fused" and (scene.heat or scene.colliders):
-            log.info("the fused variant covers neither colliders nor the heat model; using the reference variant")
+        self._earliest = None
+        if variant != "reference" and (scene.heat or scene.colliders):
+            log.info("the %s variant covers neither colliders nor the heat model; using the reference variant",
+                     variant)
             variant = "reference"
-        if variant == "fused":
-            self._fused = FusedStepper(self.model, self.state, scene.sim_dt)
+        stepper = {"fused": FusedStepper, "tiled": TiledStepper}.get(variant)
+        self._stepper = stepper and stepper(self.model, self.state, scene.sim_dt)
         self.variant = variant
         self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
         self._reset_colliders()
 
     variant: str
-    """The step implementation in use: ``"reference"`` or ``"fused"``."""
+    """The step implementation in use: one of :data:`VARIANTS`."""
 
     @property
     def n_flames(self) -> int:
@@ -153,7 +164,7 @@ class Simulator:
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of ``scene.substeps`` integration steps each.
 
-        The fused variant advances them all in one launch (on the CPU, one per core).
+        The fused and tiled variants advance them all in one launch (fused on the CPU: one per core).
 
         Raises:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
@@ -161,8 +172,8 @@ class Simulator:
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
         frames = int(frames)
-        if self._fused is not None:
-            self._fused.step(frames * self.scene.substeps)
+        if self._stepper is not None:
+            self._stepper.step(frames * self.scene.substeps)
         else:
             for k in range(frames):
                 self._place_colliders(self.frame + k)
@@ -292,6 +303,11 @@ class Simulator:
             launch_advance_clock(model, state)
 
     def _check_finite(self) -> None:
+        if self.device.is_cuda:  # one number crosses to the host, not one per flame
+            if self._earliest is None:
+                self._earliest = wp.empty(1, dtype=wp.int64, device=self.device)
+            if earliest_nonfinite_step(self.state, State.NO_STEP, self._earliest) == State.NO_STEP:
+                return
         first = self.state.first_nonfinite.numpy()
         bad = np.flatnonzero(first != State.NO_STEP)
         if bad.size:

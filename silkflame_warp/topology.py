@@ -13,10 +13,25 @@ import numpy as np
 
 from .params import Cloth
 
-__all__ = ["STRUCTURAL", "SHEAR", "FLEXION", "Topology"]
+__all__ = ["STRUCTURAL", "SHEAR", "FLEXION", "Topology", "spring_offsets"]
 
 STRUCTURAL, SHEAR, FLEXION = 0, 1, 2
 """Spring families; index into the per-flame (structural, shear, flexion) parameter vectors."""
+
+
+def spring_offsets(cloth: Cloth) -> list[tuple[int, int, int]]:
+    """The springs of ``cloth`` as grid offsets ``(rows up, columns across, family)``, in spring order.
+
+    Every point (r, c) whose point (r + rows, c + columns) is on the grid is joined to it: structural
+    springs to the next point across and up, shear springs along both diagonals, flexion springs
+    to the point after next across and up.
+    """
+    offsets = [(0, 1, STRUCTURAL), (1, 0, STRUCTURAL)]
+    if cloth.shear:
+        offsets += [(1, 1, SHEAR), (1, -1, SHEAR)]
+    if cloth.flexion:
+        offsets += [(0, 2, FLEXION), (2, 0, FLEXION)]
+    return offsets
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,14 +67,10 @@ class Topology:
         rest = np.stack([(col - (w - 1) / 2.0) * s, row * s, np.zeros(w * h)], axis=1)
         ids = np.arange(w * h).reshape(h, w)
 
-        pairs = [
-            (ids[:, :-1], ids[:, 1:], STRUCTURAL),  # horizontal
-            (ids[:-1, :], ids[1:, :], STRUCTURAL),  # vertical
-        ]
-        if cloth.shear:
-            pairs += [(ids[:-1, :-1], ids[1:, 1:], SHEAR), (ids[:-1, 1:], ids[1:, :-1], SHEAR)]
-        if cloth.flexion:
-            pairs += [(ids[:, :-2], ids[:, 2:], FLEXION), (ids[:-2, :], ids[2:, :], FLEXION)]
+        pairs = []
+        for rows, cols, family in spring_offsets(cloth):
+            left, right = max(0, -cols), max(0, cols)
+            pairs.append((ids[: h - rows, left : w - right], ids[rows:, right : w - left], family))
         a = np.concatenate([p[0].ravel() for p in pairs])
         b = np.concatenate([p[1].ravel() for p in pairs])
         kind = np.concatenate([np.full(p[0].size, p[2]) for p in pairs])

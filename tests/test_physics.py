@@ -6,6 +6,7 @@ import warp as wp
 
 from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology
 from silkflame_warp.kernels import launch_eval_spring_forces
+from silkflame_warp.simulator import VARIANTS
 from silkflame_warp.stability import max_stable_dt
 
 CALM = dict(buoyancy=0.0, wind=(0.0, 0.0, 0.0))
@@ -78,10 +79,10 @@ def test_internal_forces_sum_to_zero(device, rng):
     np.testing.assert_allclose(torque / scale[:, None], 0.0, atol=1e-5)
 
 
-VARIANTS = pytest.mark.parametrize("variant", ["reference", "fused"])
+ALL_VARIANTS = pytest.mark.parametrize("variant", VARIANTS)
 
 
-@VARIANTS
+@ALL_VARIANTS
 def test_pinned_row_never_moves(device, variant):
     scene = Scene.load("variety")
     sim = Simulator(scene, device=device, variant=variant)
@@ -171,7 +172,7 @@ def test_warp_matches_float64_numpy_reference(device, scene_name, cloth):
     assert np.abs(x_ref - ref.topology.rest_points).max() > 0.5  # it moved: the comparison means something
 
 
-@VARIANTS
+@ALL_VARIANTS
 def test_set_params_takes_effect_next_frame_without_rebuild(device, variant):
     scene = Scene.grid(3, FlameParams(phase=[0.0, 2.0, 4.0]))
     sim = Simulator(scene, device=device, variant=variant)
@@ -230,7 +231,7 @@ def test_stable_time_step_bound_holds(device, rng):
     assert np.abs(sim.positions(local=True)).max() < 20.0
 
 
-@VARIANTS
+@ALL_VARIANTS
 def test_nonfinite_positions_name_flame_and_frame(device, variant):
     from silkflame_warp import SimulationError
 

@@ -1,10 +1,10 @@
-"""The fused step variant against the reference kernels and the float64 NumPy reference."""
+"""The fused and tiled step variants against the reference kernels and the float64 NumPy reference."""
 
 import logging
 
 import numpy as np
 import pytest
-from silkflame_warp.kernels import FusedStepper
+from silkflame_warp.kernels import FusedStepper, TiledStepper
 
 from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator
 
@@ -14,12 +14,15 @@ def close(x, x_ref, rtol=1e-4):
     np.testing.assert_allclose(x, x_ref, rtol=rtol, atol=rtol * np.abs(x_ref).max())
 
 
-def same(a, b, device):
-    """Bit for bit on the CPU (atomics run in spring order there); within 1e-4 on CUDA."""
-    if device == "cpu":
+def same(a, b, device, variant):
+    """Fused on the CPU: bit for bit (the reference's atomics run in spring order there). Else within 1e-5."""
+    if device == "cpu" and variant == "fused":
         np.testing.assert_array_equal(a, b)
     else:
-        close(a, b)
+        close(a, b, rtol=1e-5)
+
+
+FAST = pytest.mark.parametrize("variant", ["fused", "tiled"])
 
 
 def shear_flexion_scene():
@@ -36,33 +39,35 @@ SCENES = {"torch": lambda: Scene.load("torch"), "variety": lambda: Scene.load("v
           "shear_flexion": shear_flexion_scene}
 
 
+@FAST
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_fused_matches_reference_kernels_and_float64_numpy(device, name):
+def test_variant_matches_reference_kernels_and_float64_numpy(device, variant, name):
     scene = SCENES[name]()
-    fused = Simulator(scene, device=device, variant="fused")
+    fast = Simulator(scene, device=device, variant=variant)
     reference = Simulator(scene, device=device)
     numpy_ref = NumpySimulator(scene)
-    assert fused.variant == "fused"
-    for frames in (50, 1, 49, 100):  # 200 frames, in calls of several sizes
-        fused.step(frames)
+    assert fast.variant == variant
+    for frames in (50, 1, 49, 100):  # 200 frames, in calls of several sizes, odd and even step counts
+        fast.step(frames)
         reference.step(frames)
         numpy_ref.step(frames)
-        x = fused.positions(local=True)
-        same(x, reference.positions(local=True), device)
+        x = fast.positions(local=True)
+        same(x, reference.positions(local=True), device, variant)
         close(x, numpy_ref.positions(local=True))
-    same(fused.velocities(), reference.velocities(), device)
-    close(fused.velocities(), numpy_ref.v)
-    assert int(fused.state.clock.numpy()[0]) == 200 * scene.substeps
-    assert fused.frame == 200 and fused.time == pytest.approx(200 * scene.frame_dt)
+    same(fast.velocities(), reference.velocities(), device, variant)
+    close(fast.velocities(), numpy_ref.v)
+    assert int(fast.state.clock.numpy()[0]) == 200 * scene.substeps
+    assert fast.frame == 200 and fast.time == pytest.approx(200 * scene.frame_dt)
     assert np.abs(numpy_ref.x - numpy_ref.topology.rest_points).max() > 0.5  # it moved
 
 
-def test_wind_schedule_is_exact_at_boundaries(device):
+@FAST
+def test_wind_schedule_is_exact_at_boundaries(device, variant):
     """Frame by frame the wind is wholly on or off, on the same frames as the reference path."""
     wind, frames = 20.0, 1300
     scene = Scene.grid(1, FlameParams(stiffness=1e-9, damping=0.0, buoyancy=0.0, wind=(0.0, 0.0, wind), mass=2.0),
                        cloth=Cloth(width=2, height=2))
-    sim = Simulator(scene, device=device, variant="fused")
+    sim = Simulator(scene, device=device, variant=variant)
     vz = []
     for _ in range(frames):
         sim.step()
@@ -71,10 +76,10 @@ def test_wind_schedule_is_exact_at_boundaries(device):
     np.testing.assert_allclose(dv, np.round(dv), atol=1e-3)
     np.testing.assert_array_equal(np.round(dv).astype(bool), (np.arange(frames) % 600) < 100)
     # all the frames in one call: the steps' clock readings inside the launch are the same
-    once, reference = Simulator(scene, device=device, variant="fused"), Simulator(scene, device=device)
+    once, reference = Simulator(scene, device=device, variant=variant), Simulator(scene, device=device)
     once.step(frames)
     reference.step(frames)
-    same(once.velocities(), reference.velocities(), device)
+    same(once.velocities(), reference.velocities(), device, variant)
     np.testing.assert_array_equal(once.velocities(), sim.velocities())
 
 
@@ -82,15 +87,31 @@ def test_slices_of_flames_step_alike(device):
     """However the flames are split into launches, every flame steps the same."""
     scene = Scene.load("variety")
     sims = [Simulator(scene, device=device, variant="fused") for _ in range(2)]
-    sims[1]._fused = FusedStepper(sims[1].model, sims[1].state, scene.sim_dt, workers=3)
-    assert sims[1]._fused.workers == (3 if device == "cpu" else 1)
+    sims[1]._stepper = FusedStepper(sims[1].model, sims[1].state, scene.sim_dt, workers=3)
+    assert sims[1]._stepper.workers == (3 if device == "cpu" else 1)
     for sim in sims:
         sim.step(150)
     np.testing.assert_array_equal(sims[0].positions(local=True), sims[1].positions(local=True))
 
 
-def test_reset_and_zero_frames(device):
-    sim = Simulator(Scene.load("variety"), device=device, variant="fused")
+def test_tiled_block_size_does_not_change_results(device):
+    """One lane per point or several points per lane: each point sums the same springs in the same order."""
+    scene = shear_flexion_scene()  # 63 points
+    sims = [Simulator(scene, device=device, variant="tiled") for _ in range(3)]
+    assert sims[0]._stepper.block_dim == 64
+    for sim, block_dim in zip(sims[1:], (32, 96), strict=True):
+        sim._stepper = TiledStepper(sim.model, sim.state, scene.sim_dt, block_dim=block_dim)
+    for sim in sims:
+        sim.step(120)
+    for sim in sims[1:]:
+        np.testing.assert_array_equal(sim.positions(local=True), sims[0].positions(local=True))
+        np.testing.assert_array_equal(sim.velocities(), sims[0].velocities())
+    assert np.abs(sims[0].positions(local=True) - sims[0].model.topology.rest_points).max() > 0.5
+
+
+@FAST
+def test_reset_and_zero_frames(device, variant):
+    sim = Simulator(Scene.load("variety"), device=device, variant=variant)
     rest = sim.positions()
     sim.step(0)
     np.testing.assert_array_equal(sim.positions(), rest)
@@ -103,12 +124,13 @@ def test_reset_and_zero_frames(device):
     np.testing.assert_array_equal(sim.positions(), first)
 
 
-def test_variant_is_validated_and_falls_back_for_heat_and_colliders(caplog):
+@FAST
+def test_variant_is_validated_and_falls_back_for_heat_and_colliders(caplog, variant):
     with pytest.raises(ParamError, match="variant"):
         Simulator(Scene.grid(1), device="cpu", variant="fast")
     for name in ("hearth", "torch_sphere"):
         with caplog.at_level(logging.INFO, logger="silkflame_warp"):
             caplog.clear()
-            sim = Simulator(Scene.load(name), device="cpu", variant="fused")
+            sim = Simulator(Scene.load(name), device="cpu", variant=variant)
         assert sim.variant == "reference"
         assert sum("reference variant" in r.getMessage() for r in caplog.records) == 1

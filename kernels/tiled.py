@@ -1,0 +1,204 @@
+"""A tiled step for the plain model: one thread block per flame, its points in shared memory.
+
+One block owns one flame and runs every step asked for in one launch. At the start each lane
+copies its points' positions and velocities from device memory into the block's shared memory;
+at the end it copies them back. In between nothing leaves the chip: per step each lane gathers
+the forces on its point from the point's neighbour list (each spring is evaluated once from
+each end, so no two lanes write the same force and there are no atomics), integrates it, and
+writes the result into the other half of a double buffer, so that every lane reads the state of
+the step before. A barrier separates the steps (it comes with each write,
+``wp.tile_scatter_masked``). Device memory then sees each point's state read and written once
+per launch: 48 bytes per point, however many steps the launch runs.
+
+The arithmetic per spring and per point is the reference's (:func:`~.springs.spring_force`, the
+same integrator and wind gate), but each point sums its springs in neighbour order rather than
+spring order, so results agree with the reference path to rounding, not bit for bit.
+
+Only the plain model is covered: no colliders, no heat model. The kernel is specialised to the
+cloth's point count (a tile's shape is fixed when it is compiled); a cloth of n points takes
+``4 * 12 * n`` bytes of shared memory per block.
+
+On the CPU, Warp runs a block's lanes one after another on one core, so this variant is slower
+there than the thread-per-flame one (:mod:`.fused`); it is built for CUDA.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import warp as wp
+
+from ..topology import SHEAR, STRUCTURAL, spring_offsets
+from .integrate import launch_advance_clock, wind_is_on
+from .springs import spring_force
+
+point_state = wp.types.vector(length=6, dtype=float)
+"""A point's position and velocity, one shared-memory element: one write (and barrier) per point and step."""
+
+GATE_STEPS = 32
+"""Steps whose wind gates the lanes compute together, one step per lane, ahead of stepping them."""
+
+SHARED_BYTES_PER_POINT = 2 * 24
+"""Shared memory per point: position and velocity, float32, double-buffered."""
+
+
+@wp.func
+def point_pos(s: point_state) -> wp.vec3:
+    return wp.vec3(s[0], s[1], s[2])
+
+
+@wp.func
+def point_vel(s: point_state) -> wp.vec3:
+    return wp.vec3(s[3], s[4], s[5])
+
+
+@functools.cache
+def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...]) -> wp.Kernel:
+    """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
+    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`); compiled once per grid."""
+    n_points = width * height
+    stencil = [*offsets, *((-rows, -cols, family) for rows, cols, family in offsets)]
+    n_springs = len(stencil)
+    stencil_m = wp.types.matrix(shape=(n_springs, 3), dtype=int)(*[v for row in stencil for v in row])
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": True, "max_unroll": n_springs})
+    def step_flames_tiled(
+        n_steps: int,
+        point_free: wp.array(dtype=float),
+        stiffness: wp.array(dtype=wp.vec3),
+        rest_length: wp.array(dtype=wp.vec3),
+        damping: wp.array(dtype=float),
+        inv_mass: wp.array(dtype=float),
+        buoyancy: wp.array(dtype=float),
+        wind: wp.array(dtype=wp.vec3),
+        wind_on: wp.array(dtype=float),
+        wind_off: wp.array(dtype=float),
+        phase: wp.array(dtype=float),
+        clock: wp.array(dtype=wp.int64),
+        dt: wp.float64,
+        x: wp.array2d(dtype=wp.vec3),
+        v: wp.array2d(dtype=wp.vec3),
+        first_nonfinite: wp.array(dtype=wp.int64),
+    ):
+        """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
+
+        One block per flame; lane ``l`` of ``B`` handles points l, l + B, ... Per step a free
+        point takes the sum of :func:`~.springs.spring_force` over its springs (the grid
+        offsets of :func:`~silkflame_warp.topology.spring_offsets`, both ways) plus buoyancy and
+        the gated wind, then v <- v + dt f / m, x <- x + dt v; pinned points keep their position
+        with zero velocity. A free point whose new position is not finite records the step in
+        ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it by
+        ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
+        """
+        flame, lane = wp.tid()
+        lanes = wp.block_dim()
+        states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
+        gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
+        for first in range(0, n_points, lanes):
+            p = first + lane
+            ok = p < n_points
+            q = wp.where(ok, p, 0)
+            xq = x[flame, q]
+            vq = v[flame, q]
+            wp.tile_scatter_masked(states, 0, q, point_state(xq[0], xq[1], xq[2], vq[0], vq[1], vq[2]), ok)
+        start = clock[0]
+        h = float(dt)
+        k = stiffness[flame]
+        rest = rest_length[flame]
+        c = damping[flame]
+        gain = h * inv_mass[flame]
+        lift = wp.vec3(0.0, buoyancy[flame], 0.0)
+        push = wind[flame]
+        on = wind_on[flame]
+        off = wind_off[flame]
+        shift = phase[flame]
+        for i in range(n_steps):
+            step = start + wp.int64(i)
+            if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
+                for ahead in range(0, GATE_STEPS, lanes):
+                    j = ahead + lane
+                    ok = j < GATE_STEPS
+                    gate = wind_is_on(step + wp.int64(j), dt, shift, on, off)
+                    wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
+            windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
+            old = i % 2
+            for first in range(0, n_points, lanes):
+                p = first + lane
+                ok = p < n_points
+                q = wp.where(ok, p, 0)
+                me = wp.tile_extract(states, old, q)
+                pos = point_pos(me)
+                vel = point_vel(me)
+                if point_free[q] == 0.0:
+                    vel = wp.vec3(0.0)
+                else:
+                    row = q // width
+                    col = q - row * width
+                    force = wp.vec3(0.0)
+                    for e in range(n_springs):
+                        r = row + stencil_m[e, 0]
+                        cc = col + stencil_m[e, 1]
+                        family = stencil_m[e, 2]
+                        if r >= 0 and r < height and cc >= 0 and cc < width:
+                            other = wp.tile_extract(states, old, r * width + cc)
+                            kf = wp.where(family == STRUCTURAL, k[0], wp.where(family == SHEAR, k[1], k[2]))
+                            lf = wp.where(family == STRUCTURAL, rest[0], wp.where(family == SHEAR, rest[1], rest[2]))
+                            force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, c)
+                    force = force + lift
+                    if windy:
+                        force = force + push
+                    vel = vel + force * gain
+                    pos = pos + vel * h
+                    if ok and not wp.isfinite(pos):
+                        wp.atomic_min(first_nonfinite, flame, step)
+                wp.tile_scatter_masked(states, 1 - old, q, point_state(pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
+                                       ok)
+        last = n_steps % 2
+        for first in range(0, n_points, lanes):
+            p = first + lane
+            if p < n_points:
+                s = wp.tile_extract(states, last, p)
+                x[flame, p] = point_pos(s)
+                v[flame, p] = point_vel(s)
+
+    return step_flames_tiled
+
+
+def default_block_dim(n_points: int) -> int:
+    """Lanes per block: one per point, rounded up to whole warps of 32, at most 256."""
+    return min(256, -(-n_points // 32) * 32)
+
+
+class TiledStepper:
+    """Steps a model's flames with :func:`step_flames_tiled`, then advances the clock.
+
+    Every call is one launch of one block per flame (then the clock's). The launch is recorded
+    once, so a call only sets the step count and runs it; parameter and state arrays are
+    rewritten in place elsewhere, so the recorded launch stays valid.
+
+    Args:
+        model: The model (plain: no colliders, no heat).
+        state: Its state.
+        dt: Seconds per step.
+        block_dim: Lanes per block; ``None`` for :func:`default_block_dim`.
+    """
+
+    def __init__(self, model, state, dt: float, block_dim: int | None = None):
+        self.model, self.state = model, state
+        cloth = model.topology.cloth
+        self.block_dim = block_dim or default_block_dim(model.n_points)
+        self._launch = wp.launch_tiled(
+            step_flames_tiled(cloth.width, cloth.height, tuple(spring_offsets(cloth))), dim=[model.n_flames],
+            inputs=[0, model.point_free, model.stiffness, model.rest_length, model.damping,
+                    model.inv_mass, model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase,
+                    state.clock, wp.float64(dt)],
+            outputs=[state.x, state.v, state.first_nonfinite], block_dim=self.block_dim, device=model.device,
+            record_cmd=True)
+
+    def step(self, n_steps: int) -> None:
+        """Advance every flame by ``n_steps`` steps and the clock with them."""
+        if n_steps <= 0:
+            return
+        self._launch.set_param_at_index(0, int(n_steps))
+        self._launch.launch()
+        launch_advance_clock(self.model, self.state, n_steps)
