@@ -5,9 +5,15 @@ seed workload, extends it to large flame counts, and measures, in the same run o
 machine, the peers a user might pick instead:
 
 * ``warp``: :class:`silkflame_warp.Simulator` (ours, the reference variant), on each device.
-* ``warp-fused``: ours with ``variant="fused"``: every frame of a ``step`` call in one launch,
-  one thread per flame (on the CPU one launch per core). Its speed is reported only where its
-  motion agrees with the reference variant's (same check as the peers').
+* ``warp-fused``: ours with ``variant="fused"``: every frame of a timed run in one ``step`` call
+  and one launch, one thread per flame (on the CPU one launch per core).
+* ``warp-tiled``: ours with ``variant="tiled"``, every frame of a timed run in one call: one
+  block per flame, which keeps the flame in shared memory from the first frame to the last.
+* ``warp-tiled-1``: the same with one ``step(1)`` call per frame, so that every frame's state
+  is in device memory (where an exporter or renderer reads it): the case the roofline is for.
+  The tiled rows are measured on CUDA only; on the CPU that variant is slower than the fused one.
+  The variants' speeds are reported only where their motion agrees with the reference
+  variant's (same check as the peers').
 * ``numpy``: :class:`silkflame_warp.NumpySimulator`, the same model in vectorised NumPy, float64,
   on the CPU.
 * ``newton``: Newton's ``SolverSemiImplicit`` on the same grids, springs, pinning and forces
@@ -72,6 +78,35 @@ SCALING_FLAMES = {"cpu": [1024, 10240], "cuda": [1024, 10240, 102400, 1048576]}
 REPORT_CSV = Path(__file__).with_name("data") / "seed_fps.csv"
 REPORT_LABEL = "render-loop FPS of the original C++/Qt program on its own hardware (includes drawing)"
 MIN_BYTES_PER_POINT = 48
+
+
+@dataclass(frozen=True)
+class Ours:
+    """One of our implementations in the study: a simulator variant, stepped in calls of some size.
+
+    Attributes:
+        variant: The :class:`silkflame_warp.Simulator` variant.
+        frames_per_call: Frames per ``step`` call; 0 for all of a timed run in one call.
+        label: Its name in tables and plots.
+        touched: Key of its bytes-touched estimate in :func:`bytes_per_point`, or None where the
+            state stays on chip between the frames of a call (no per-frame roofline then).
+        cuda_only: Measured on CUDA devices only.
+    """
+
+    variant: str
+    frames_per_call: int
+    label: str
+    touched: str | None
+    cuda_only: bool = False
+
+
+OURS = {
+    "warp": Ours("reference", 0, "ours", "touched"),
+    "warp-fused": Ours("fused", 0, "ours fused", "touched_fused"),
+    "warp-tiled": Ours("tiled", 0, "ours tiled", None, cuda_only=True),
+    "warp-tiled-1": Ours("tiled", 1, "ours tiled 1/call", "touched_tiled", cuda_only=True),
+}
+"""Our implementations, by bench name; ``warp`` (the reference variant) is what the peers are checked against."""
 AGREEMENT_FRAMES, AGREEMENT_FLAMES, AGREEMENT_TOLERANCE_M = 200, 4, 1e-3
 
 
@@ -80,7 +115,7 @@ class Case:
     """One measurement: an implementation on a device at a flame count, in a mode.
 
     Attributes:
-        impl: ``"warp"`` (ours), ``"warp-fused"`` (ours, fused variant), ``"numpy"`` or ``"newton"``.
+        impl: One of :data:`OURS`, ``"numpy"`` or ``"newton"``.
         device: Warp device alias (``"cpu"``, ``"cuda:0"``).
         flames: Number of flames.
         mode: ``"sim"``, ``"sim+usd"`` or ``"sim+render"``.
@@ -188,7 +223,7 @@ def bytes_per_point(topology: Topology) -> dict:
     fused_spring = 2 * 12 + 2 * 12 + 8 + 4 + 2 * 24  # flame parameters stay in registers
     fused_point = 12 + (12 + 12 + 12 + 4) + 2 * 12
     return {"minimum": MIN_BYTES_PER_POINT, "touched": per_point + springs_per_point * per_spring,
-            "touched_fused": fused_point + springs_per_point * fused_spring,
+            "touched_fused": fused_point + springs_per_point * fused_spring, "touched_tiled": 48 + 4,
             "arithmetic": {
                 "minimum": "read + write of position and velocity, float32 vec3: 4 x 12 = 48 B/point",
                 "touched": f"zero force 12 + integrate (read f, x, v 36; pin 4; flame mass, buoyancy, wind, "
@@ -200,6 +235,8 @@ def bytes_per_point(topology: Topology) -> dict:
                                  f"{fused_point} B/point, plus {springs_per_point:g} springs/point x {fused_spring} "
                                  "B/spring (x, v of both ends 48; endpoints 8; family 4; two read-modify-writes "
                                  "of force 48); a flame's rows stay in cache over a launch's steps",
+                "touched_tiled": "tiled step, one frame per launch: read and write x, v once (48) and the pin "
+                                 "flag (4) per point; springs and steps work in shared memory",
                 "bandwidth": "copy bandwidth: bytes read + written per second of a large copy "
                              "(wp.copy on CUDA, numpy.copyto on the CPU), median of repeats"}}
 
@@ -240,9 +277,9 @@ class Runner:
         self.case = case
         self.device = wp.get_device(case.device)
         start = time.perf_counter()
-        if case.impl in ("warp", "warp-fused"):
-            variant = "fused" if case.impl == "warp-fused" else "reference"
-            self.sim = sf.Simulator(scene, device=self.device, variant=variant)
+        self.per_call = OURS[case.impl].frames_per_call if case.impl in OURS else 0
+        if case.impl in OURS:
+            self.sim = sf.Simulator(scene, device=self.device, variant=OURS[case.impl].variant)
         elif case.impl == "numpy":
             self.sim = sf.NumpySimulator(scene, dtype=np.float64)
         elif case.impl == "newton":
@@ -253,8 +290,20 @@ class Runner:
         self.build_s = time.perf_counter() - start
 
     def step(self, frames: int) -> None:
-        """Advance ``frames`` frames."""
-        self.sim.step(frames)
+        """Advance ``frames`` frames, in calls of the implementation's size."""
+        if not self.per_call:
+            self.sim.step(frames)
+            return
+        for _ in range(0, frames, self.per_call):
+            self.sim.step(self.per_call)
+
+    def device_bytes_per_flame(self) -> float | None:
+        """Device memory of our model and state per flame (shared topology included), else None."""
+        if self.case.impl not in OURS:
+            return None
+        arrays = [a for part in (self.sim.model, self.sim.state) for a in vars(part).values()
+                  if isinstance(a, wp.array)]
+        return sum(a.capacity for a in arrays) / self.case.flames
 
     def sync(self) -> None:
         """Wait for the device to finish queued work."""
@@ -277,6 +326,12 @@ def compile_modules(impl: str, device: wp.context.Device) -> float:
         from silkflame_warp.kernels import fused
 
         modules = [fused]
+    elif impl in ("warp-tiled", "warp-tiled-1"):
+        from silkflame_warp.kernels import tiled
+        from silkflame_warp.topology import spring_offsets
+
+        cloth = seed_scene(1).cloth
+        modules = [tiled.step_flames_tiled(cloth.width, cloth.height, tuple(spring_offsets(cloth))).module]
     else:
         newton_peer.NewtonSimulator(seed_scene(1), device=device)
         modules = [newton_peer, importlib.import_module("newton._src.solvers.semi_implicit.kernels_particle"),
@@ -342,7 +397,8 @@ def _measure_sim(case: Case, opts) -> dict:
     fps = summary(rates)
     points = case.flames * Topology.build(scene.cloth).n_points * scene.substeps
     row = _row(case, fps=fps, rates=rates, frames_per_run=frames, runs=opts.runs, build_s=runner.build_s,
-               first_frames_s=first_frames_s, point_updates_per_s={k: v * points for k, v in fps.items()})
+               first_frames_s=first_frames_s, point_updates_per_s={k: v * points for k, v in fps.items()},
+               frames_per_call=runner.per_call or frames, device_bytes_per_flame=runner.device_bytes_per_flame())
     if case.impl == "numpy":
         row["dtype"] = "float64"
     del runner
@@ -405,18 +461,14 @@ def _measure_render(case: Case, opts) -> dict:
 def agreement(device: str, impl: str) -> dict:
     """Max position difference between ``impl`` and ours after the same frames of a few flames.
 
-    ``impl`` is a peer or ``"warp-fused"`` (ours, fused variant: stepped in one call of all the frames).
+    ``impl`` is a peer or one of our variants (stepped in its calls: all the frames in one, or one by one).
     """
     scene = seed_scene(AGREEMENT_FLAMES)
     ours = sf.Simulator(scene, device=device)
-    if impl == "newton":
-        other = newton_peer.NewtonSimulator(scene, device=device)
-    elif impl == "warp-fused":
-        other = sf.Simulator(scene, device=device, variant="fused")
-    else:
-        other = sf.NumpySimulator(scene)
     ours.step(AGREEMENT_FRAMES)
-    other.step(AGREEMENT_FRAMES)
+    runner = Runner(Case(impl, device, AGREEMENT_FLAMES), scene)
+    runner.step(AGREEMENT_FRAMES)
+    other = runner.sim
     theirs = other.positions() if impl == "newton" else other.positions(local=True)
     diff = float(np.abs(ours.positions(local=True).astype(np.float64) - theirs).max())
     height = float(scene.cloth.spacing) * (scene.cloth.height - 1)
@@ -432,8 +484,8 @@ def bytes_estimate(impl: str, flames: int) -> tuple[float, float]:
     its builder, which holds Python lists until ``finalize``.
     """
     points, springs = 100 * flames, 180 * flames
-    if impl in ("warp", "warp-fused"):
-        return points * 36.0 + flames * 64.0, 0.0
+    if impl in OURS:
+        return points * 40.0 + flames * 100.0, 0.0
     if impl == "numpy":
         return points * 300.0 + springs * 600.0, 0.0
     return points * 120.0 + springs * 32.0, points * 500.0 + springs * 100.0  # host: ~67 KB/flame measured
@@ -485,6 +537,11 @@ def _lookup(results: list[dict], impl: str, device: str, flames: int, mode: str 
     return None
 
 
+def _short(impl: str) -> str:
+    """A column name: ``warp-tiled`` -> ``tiled``."""
+    return impl.removeprefix("warp-")
+
+
 def table(doc: dict) -> str:
     """The printed report: seed table beside the report's Tables 1-4, then scaling, roofline, output."""
     results, report, devices = doc["results"], doc["report"], list(doc["devices"])
@@ -497,16 +554,15 @@ def table(doc: dict) -> str:
         lines.append(f"  {alias}: {d['name']}")
     for m, what in report["machines"].items():
         lines.append(f"  report {m}: {what}")
+    measured = {(r["impl"], r["device"]) for r in results if r["mode"] == "sim"}
     cols = [(f"rpt {m[-1]}", ("report", m)) for m in report["fps"]]
     for alias in devices:
-        cols.append((f"warp {alias}", ("warp", alias)))
-        cols.append((f"fused {alias}", ("warp-fused", alias)))
-        if alias == "cpu":
-            cols.append(("numpy cpu", ("numpy", "cpu")))
-        cols.append((f"newton {alias}", ("newton", alias)))
-    ratios = [(f"{name}{a}/{peer}", (impl, peer, peer_device, a))
-              for impl, name in (("warp", ""), ("warp-fused", "fused "))
-              for peer, peer_device in (("numpy", "cpu"), ("newton", None)) for a in devices]
+        for impl in [*OURS, "numpy", "newton"]:
+            if (impl, alias) in measured:
+                cols.append((f"{_short(impl)} {alias}", (impl, alias)))
+    ratios = [(f"{_short(impl)} {a}/{peer}", (impl, peer, peer_device, a))
+              for impl in OURS for peer, peer_device in (("numpy", "cpu"), ("newton", None)) for a in devices
+              if (impl, a) in measured and (peer, peer_device or a) in measured]
     width = max(10, *(len(c[0]) + 1 for c in cols + ratios))
     lines.append("")
     lines.append(f"{'flames':>8}" + "".join(f"{c[0]:>{width}}" for c in cols + ratios))
@@ -532,13 +588,18 @@ def table(doc: dict) -> str:
         if r["mode"] != "sim":
             continue
         setup = f"{r['build_s']:.3g} / {r['first_frames_s']:.3g}"
-        lines.append(f"  {r['impl']:<11}{r['device']:<8}{r['flames']:>9} flames  {_fmt(r['fps']['min']):>10} - "
-                     f"{_fmt(r['fps']['max']):<10} {r['point_updates_per_s']['median']:10.3g} pt/s  setup {setup}")
+        per_flame = r.get("device_bytes_per_flame")
+        memory = f"  {per_flame:,.0f} B/flame on the device" if per_flame else ""
+        lines.append(f"  {r['impl']:<13}{r['device']:<8}{r['flames']:>9} flames  {_fmt(r['fps']['min']):>10} - "
+                     f"{_fmt(r['fps']['max']):<10} {r['point_updates_per_s']['median']:10.3g} pt/s  setup {setup}"
+                     f"{memory}")
 
     lines += ["", ("roofline: minimum bytes/frame x frames/s over measured copy bandwidth "
               f"({doc['bytes_per_point']['minimum']} B/point minimum, "
               f"{doc['bytes_per_point']['touched']:.0f} B/point touched by the reference kernels, "
-              f"{doc['bytes_per_point']['touched_fused']:.0f} by the fused one)")]
+              f"{doc['bytes_per_point']['touched_fused']:.0f} by the fused one, "
+              f"{doc['bytes_per_point']['touched_tiled']:.0f} by the tiled one at one frame per call; "
+              "none for the tiled one at many frames per call, whose state stays on chip between them)")]
     for alias, d in doc["devices"].items():
         bw = d["copy_bandwidth"]["bytes_per_s"]
         lines.append(f"  {alias}: copy bandwidth {bw['median'] / 1e9:.1f} GB/s (min {bw['min'] / 1e9:.1f}, "
@@ -546,7 +607,7 @@ def table(doc: dict) -> str:
     for r in results:
         if "roofline" in r:
             f = r["roofline"]
-            lines.append(f"  {r['impl']:<11}{r['device']:<8}{r['flames']:>9} flames  "
+            lines.append(f"  {r['impl']:<13}{r['device']:<8}{r['flames']:>9} flames  "
                          f"{f['min_bytes_per_s'] / 1e9:8.2f} GB/s  "
                          f"fraction {f['fraction']:.3f} (touched {f['touched_fraction']:.3f})")
 
@@ -587,13 +648,14 @@ def plot(doc: dict, path: Path) -> str | None:
     fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
     for m, fps in report["fps"].items():
         ax.plot(report["flames"], fps, "--", marker=".", label=f"report {m}: {report['machines'][m]} (render loop)")
-    styles = {"warp": "-", "warp-fused": "-.", "numpy": ":", "newton": ":"}
-    for impl in ("warp", "warp-fused", "numpy", "newton"):
+    styles = {"warp": "-", "warp-fused": "-.", "warp-tiled": "--", "warp-tiled-1": (0, (3, 1, 1, 1)),
+              "numpy": ":", "newton": ":"}
+    for impl in styles:
         for alias in doc["devices"]:
             rows = sorted((r for r in results if r["impl"] == impl and r["device"] == alias and r["mode"] == "sim"),
                           key=lambda r: r["flames"])
             if rows:
-                name = {"warp": "ours (warp)", "warp-fused": "ours (warp, fused)"}.get(impl, impl)
+                name = OURS[impl].label if impl in OURS else impl
                 mine = impl.startswith("warp")
                 ax.plot([r["flames"] for r in rows], [r["fps"]["median"] for r in rows], styles[impl],
                         marker="o" if mine else "s", linewidth=2 if mine else 1.5,
@@ -708,14 +770,15 @@ def main(argv=None) -> dict:
     # compile first, reported separately: then no case's build or first frames include it
     doc["compile_s"] = []
     for alias, device in devices.items():
-        impls = ["warp", "warp-fused"] + (["newton"] if newton_ok and "newton" in args.peers else [])
+        impls = [i for i in OURS if device.is_cuda or not OURS[i].cuda_only]
+        impls += ["newton"] if newton_ok and "newton" in args.peers else []
         for impl in impls:
             doc["compile_s"].append({"impl": impl, "device": alias, "seconds": compile_modules(impl, device),
                                      "what": "Warp modules compiled, or loaded from the kernel cache"
                                      + ("; includes building a one-flame model" if impl == "newton" else "")})
 
     # peer agreement next: speed is reported only where the motion agrees
-    checks = [("warp-fused", a) for a in devices]
+    checks = [(i, a) for a, d in devices.items() for i in OURS if i != "warp" and (d.is_cuda or not OURS[i].cuda_only)]
     checks += [("numpy", "cpu")] if "numpy" in args.peers and "cpu" in devices else []
     checks += [("newton", a) for a in devices] if newton_ok and "newton" in args.peers else []
     agreed = {}
@@ -727,8 +790,7 @@ def main(argv=None) -> dict:
     cases = []
     for alias, device in devices.items():
         for n in flame_counts(args, device):
-            cases.append(Case("warp", alias, n))
-            cases.append(Case("warp-fused", alias, n))
+            cases += [Case(i, alias, n) for i in OURS if device.is_cuda or not OURS[i].cuda_only]
             if "numpy" in args.peers and device.is_cpu:
                 cases.append(Case("numpy", alias, n))
             if "newton" in args.peers and newton_ok:
@@ -754,11 +816,11 @@ def main(argv=None) -> dict:
             doc["skipped"].append({"impl": case.impl, "device": case.device, "flames": case.flames,
                                    "mode": case.mode, "reason": f"failed: {type(e).__name__}: {e}"})
             continue
-        if case.impl in ("warp", "warp-fused") and case.mode == "sim":
+        if case.impl in OURS and OURS[case.impl].touched and case.mode == "sim":
             bw = doc["devices"][case.device]["copy_bandwidth"]["bytes_per_s"]["median"]
             points = case.flames * topology.n_points
             moved = bpp["minimum"] * points * row["fps"]["median"]
-            touched = bpp["touched_fused" if case.impl == "warp-fused" else "touched"]
+            touched = bpp[OURS[case.impl].touched]
             row["roofline"] = {"min_bytes_per_frame": bpp["minimum"] * points,
                                "touched_bytes_per_frame": touched * points,
                                "min_bytes_per_s": moved, "copy_bytes_per_s": bw, "fraction": moved / bw,
