@@ -325,13 +325,11 @@ def compile_modules(impl: str, device: wp.context.Device) -> float:
     elif impl == "warp-fused":
         from silkflame_warp.kernels import fused
 
-        modules = [fused]
+        modules = [fused, fused.step_flames(*Topology.build(seed_scene(1).cloth).grid).module]
     elif impl in ("warp-tiled", "warp-tiled-1"):
         from silkflame_warp.kernels import tiled
-        from silkflame_warp.topology import spring_offsets
 
-        cloth = seed_scene(1).cloth
-        modules = [tiled.step_flames_tiled(cloth.width, cloth.height, tuple(spring_offsets(cloth))).module]
+        modules = [tiled.step_flames_tiled(*Topology.build(seed_scene(1).cloth).grid).module]
     else:
         newton_peer.NewtonSimulator(seed_scene(1), device=device)
         modules = [newton_peer, importlib.import_module("newton._src.solvers.semi_implicit.kernels_particle"),

@@ -5,7 +5,7 @@ Kernels are pure functions of their arguments, inputs first and outputs last. La
 """
 
 from .collide import collide_points, launch_collide_points
-from .fused import FusedStepper, launch_step_flames, step_flames
+from .fused import FusedStepper, step_flames
 from .heat import launch_update_heat, update_heat
 from .integrate import (
     advance_clock,
@@ -49,7 +49,6 @@ __all__ = [
     "launch_rasterize_triangles",
     "launch_resolve_blended",
     "launch_resolve_colour",
-    "launch_step_flames",
     "launch_update_heat",
     "project_points",
     "rasterize_triangles",

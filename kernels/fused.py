@@ -19,109 +19,113 @@ launch does not hold Python's global interpreter lock), so the cores step disjoi
 
 from __future__ import annotations
 
+import functools
 import os
 from concurrent.futures import ThreadPoolExecutor
 from itertools import pairwise
 
 import warp as wp
 
+from ..topology import SHEAR, STRUCTURAL
 from .integrate import launch_advance_clock, wind_is_on
 from .springs import spring_force
 
 
-@wp.kernel
-def step_flames(
-    n_steps: int,
-    springs: wp.array(dtype=wp.vec2i),
-    spring_kind: wp.array(dtype=wp.int32),
-    point_free: wp.array(dtype=float),
-    stiffness: wp.array(dtype=wp.vec3),
-    rest_length: wp.array(dtype=wp.vec3),
-    damping: wp.array(dtype=float),
-    inv_mass: wp.array(dtype=float),
-    buoyancy: wp.array(dtype=float),
-    wind: wp.array(dtype=wp.vec3),
-    wind_on: wp.array(dtype=float),
-    wind_off: wp.array(dtype=float),
-    phase: wp.array(dtype=float),
-    clock: wp.array(dtype=wp.int64),
-    dt: wp.float64,
-    f: wp.array2d(dtype=wp.vec3),
-    x: wp.array2d(dtype=wp.vec3),
-    v: wp.array2d(dtype=wp.vec3),
-    first_nonfinite: wp.array(dtype=wp.int64),
-):
-    """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
+@functools.cache
+def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...]) -> wp.Kernel:
+    """The fused step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
+    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`); compiled once per grid."""
+    n_points = width * height
+    n_offsets = len(offsets)
+    offsets_m = wp.types.matrix(shape=(n_offsets, 3), dtype=int)(*[v for row in offsets for v in row])
 
-    One thread per flame. Per step: the flame's force row is zeroed; each spring (a, b), with
-    d = x_b - x_a, n = d / |d|, adds (k (|d| - L0) + c ((v_b - v_a) . n)) n to f_a and subtracts
-    it from f_b (a spring of zero length adds nothing), all from the positions and velocities
-    before the step; then every free point takes v <- v + dt (f + buoyancy + wind) / m,
-    x <- x + dt v, with the wind gated by :func:`~.integrate.wind_is_on`, and pinned points keep
-    their position with zero velocity. A free point whose new position is not finite records the
-    step in ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it
-    by ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
-    """
-    flame = wp.tid()
-    start = clock[0]
-    h = float(dt)
-    k = stiffness[flame]
-    rest = rest_length[flame]
-    c = damping[flame]
-    gain = h * inv_mass[flame]
-    lift = wp.vec3(0.0, buoyancy[flame], 0.0)
-    push = wind[flame]
-    on = wind_on[flame]
-    off = wind_off[flame]
-    shift = phase[flame]
-    n_points = x.shape[1]
-    for i in range(n_steps):
-        step = start + wp.int64(i)
-        for p in range(n_points):
-            f[flame, p] = wp.vec3(0.0)
-        for s in range(springs.shape[0]):
-            ends = springs[s]
-            a = ends[0]
-            b = ends[1]
-            family = spring_kind[s]
-            force = spring_force(x[flame, a], x[flame, b], v[flame, a], v[flame, b], k[family], rest[family], c)
-            f[flame, a] = f[flame, a] + force
-            f[flame, b] = f[flame, b] - force
-        windy = wind_is_on(step, dt, shift, on, off)
-        for p in range(n_points):
-            if point_free[p] == 0.0:
-                v[flame, p] = wp.vec3(0.0)
-            else:
-                force = f[flame, p] + lift
-                if windy:
-                    force = force + push
-                vel = v[flame, p] + force * gain
-                pos = x[flame, p] + vel * h
-                if not wp.isfinite(pos):
-                    wp.atomic_min(first_nonfinite, flame, step)
-                v[flame, p] = vel
-                x[flame, p] = pos
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": n_offsets})
+    def step_flames(
+        n_steps: int,
+        point_free: wp.array(dtype=float),
+        stiffness: wp.array(dtype=wp.vec3),
+        rest_length: wp.array(dtype=wp.vec3),
+        damping: wp.array(dtype=float),
+        inv_mass: wp.array(dtype=float),
+        buoyancy: wp.array(dtype=float),
+        wind: wp.array(dtype=wp.vec3),
+        wind_on: wp.array(dtype=float),
+        wind_off: wp.array(dtype=float),
+        phase: wp.array(dtype=float),
+        clock: wp.array(dtype=wp.int64),
+        dt: wp.float64,
+        f: wp.array2d(dtype=wp.vec3),
+        x: wp.array2d(dtype=wp.vec3),
+        v: wp.array2d(dtype=wp.vec3),
+        first_nonfinite: wp.array(dtype=wp.int64),
+    ):
+        """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
 
+        One thread per flame. Per step: the flame's force row is zeroed; each spring (a, b), with
+        d = x_b - x_a, n = d / |d|, adds (k (|d| - L0) + c ((v_b - v_a) . n)) n to f_a and subtracts
+        it from f_b (a spring of zero length adds nothing), all from the positions and velocities
+        before the step, springs in the topology's order (offset by offset, row by row); then
+        every free point takes v <- v + dt (f + buoyancy + wind) / m, x <- x + dt v, with the wind
+        gated by :func:`~.integrate.wind_is_on`, and pinned points keep their position with zero
+        velocity. A free point whose new position is not finite records the step in
+        ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it by
+        ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
+        """
+        flame = wp.tid()
+        xf = x[flame]
+        vf = v[flame]
+        ff = f[flame]
+        start = clock[0]
+        h = float(dt)
+        k = stiffness[flame]
+        rest = rest_length[flame]
+        c = damping[flame]
+        gain = h * inv_mass[flame]
+        lift = wp.vec3(0.0, buoyancy[flame], 0.0)
+        push = wind[flame]
+        on = wind_on[flame]
+        off = wind_off[flame]
+        shift = phase[flame]
+        for i in range(n_steps):
+            step = start + wp.int64(i)
+            for p in range(n_points):
+                ff[p] = wp.vec3(0.0)
+            for e in range(n_offsets):
+                rows = offsets_m[e, 0]
+                cols = offsets_m[e, 1]
+                family = offsets_m[e, 2]
+                kf = wp.where(family == STRUCTURAL, k[0], wp.where(family == SHEAR, k[1], k[2]))
+                lf = wp.where(family == STRUCTURAL, rest[0], wp.where(family == SHEAR, rest[1], rest[2]))
+                shift_b = rows * width + cols
+                for r in range(height - rows):
+                    for col in range(wp.max(0, -cols), width - wp.max(0, cols)):
+                        a = r * width + col
+                        b = a + shift_b
+                        force = spring_force(xf[a], xf[b], vf[a], vf[b], kf, lf, c)
+                        ff[a] = ff[a] + force
+                        ff[b] = ff[b] - force
+            windy = wind_is_on(step, dt, shift, on, off)
+            for p in range(n_points):
+                if point_free[p] == 0.0:
+                    vf[p] = wp.vec3(0.0)
+                else:
+                    force = ff[p] + lift
+                    if windy:
+                        force = force + push
+                    vel = vf[p] + force * gain
+                    pos = xf[p] + vel * h
+                    if not wp.isfinite(pos):
+                        wp.atomic_min(first_nonfinite, flame, step)
+                    vf[p] = vel
+                    xf[p] = pos
 
-def launch_step_flames(model, state, n_steps: int, dt: float, flames: slice = slice(None)) -> None:
-    """Advance the flames ``flames`` (default all) by ``n_steps`` steps of ``dt`` seconds, in one launch.
-
-    ``model`` must be of the plain model (no colliders, no heat); ``state.f`` is overwritten.
-    The clock is not advanced (:func:`~.integrate.launch_advance_clock`), so several slices of the flames
-    can be stepped from the same clock reading.
-    """
-    lo, hi, _ = flames.indices(model.n_flames)
-    if n_steps <= 0 or hi <= lo:
-        return
-    wp.launch(step_flames, dim=hi - lo, inputs=_inputs(model, state, n_steps, dt, lo, hi),
-              outputs=_outputs(state, lo, hi), device=model.device)
+    return step_flames
 
 
 def _inputs(model, state, n_steps, dt, lo, hi) -> list:
     per_flame = [a[lo:hi] for a in (model.stiffness, model.rest_length, model.damping, model.inv_mass,
                                     model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase)]
-    return [int(n_steps), model.springs, model.spring_kind, model.point_free, *per_flame, state.clock,
-            wp.float64(dt)]
+    return [int(n_steps), model.point_free, *per_flame, state.clock, wp.float64(dt)]
 
 
 def _outputs(state, lo, hi) -> list:
@@ -149,8 +153,9 @@ class FusedStepper:
         n = model.n_flames
         workers = 1 if model.device.is_cuda else max(1, min(n, workers or os.cpu_count() or 1))
         bounds = [n * i // workers for i in range(workers + 1)]
+        kernel = step_flames(*model.topology.grid)
         self._launches = [
-            wp.launch(step_flames, dim=hi - lo, inputs=_inputs(model, state, 0, dt, lo, hi),
+            wp.launch(kernel, dim=hi - lo, inputs=_inputs(model, state, 0, dt, lo, hi),
                       outputs=_outputs(state, lo, hi), device=model.device, record_cmd=True)
             for lo, hi in pairwise(bounds) if hi > lo
         ]

@@ -28,7 +28,7 @@ import functools
 
 import warp as wp
 
-from ..topology import SHEAR, STRUCTURAL, spring_offsets
+from ..topology import SHEAR, STRUCTURAL
 from .integrate import launch_advance_clock, wind_is_on
 from .springs import spring_force
 
@@ -185,10 +185,9 @@ class TiledStepper:
 
     def __init__(self, model, state, dt: float, block_dim: int | None = None):
         self.model, self.state = model, state
-        cloth = model.topology.cloth
         self.block_dim = block_dim or default_block_dim(model.n_points)
         self._launch = wp.launch_tiled(
-            step_flames_tiled(cloth.width, cloth.height, tuple(spring_offsets(cloth))), dim=[model.n_flames],
+            step_flames_tiled(*model.topology.grid), dim=[model.n_flames],
             inputs=[0, model.point_free, model.stiffness, model.rest_length, model.damping,
                     model.inv_mass, model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase,
                     state.clock, wp.float64(dt)],

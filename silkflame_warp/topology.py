@@ -101,6 +101,11 @@ class Topology:
         """Springs per flame."""
         return len(self.springs)
 
+    @property
+    def grid(self) -> tuple[int, int, tuple[tuple[int, int, int], ...]]:
+        """``(width, height, spring offsets)``: all a grid-specialised kernel needs, hashable."""
+        return self.cloth.width, self.cloth.height, tuple(spring_offsets(self.cloth))
+
     @cached_property
     def springs_per_point(self) -> np.ndarray:
         """``(n_points, 3)`` int: how many springs of each family end at each point."""
