@@ -325,7 +325,7 @@ def compile_modules(impl: str, device: wp.context.Device) -> float:
     elif impl == "warp-fused":
         from silkflame_warp.kernels import fused
 
-        modules = [fused, fused.step_flames(*Topology.build(seed_scene(1).cloth).grid).module]
+        modules = [fused.step_flames(*Topology.build(seed_scene(1).cloth).grid).module]
     elif impl in ("warp-tiled", "warp-tiled-1"):
         from silkflame_warp.kernels import tiled
 
