@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .runner import _lookup, plot
+from .runner import OURS, _lookup, plot
 
 
 def merge(docs: list[dict]) -> dict:
@@ -29,22 +29,25 @@ def merge(docs: list[dict]) -> dict:
 
 
 def markdown(docs: list[dict]) -> str:
-    """Simulation frames/s per flame count: the report's machines, then each run's devices and peers."""
+    """Simulation frames/s per flame count: the report's machines, then each run's devices: ours, then peers.
+
+    A peer's cell adds, in brackets, the fastest of ours on that device in that run over the peer.
+    """
     report = docs[0]["report"]
     header = ["flames"] + [f"report {m}" for m in report["fps"]]
     columns = []  # (doc, impl, device alias)
     for doc in docs:
         for alias, device in doc["devices"].items():
-            for impl in ("warp", "numpy", "newton"):
-                if any(r["impl"] == impl and r["device"] == alias for r in doc["results"]):
+            for impl in [*OURS, "numpy", "newton"]:
+                if any(r["impl"] == impl and r["device"] == alias and r["mode"] == "sim" for r in doc["results"]):
                     columns.append((doc, impl, alias))
-                    label = "ours" if impl == "warp" else impl
+                    label = OURS[impl].label if impl in OURS else f"{impl} (best ours / {impl})"
                     header.append(f"{label}, {device['name']}")
     flames = sorted({r["flames"] for doc in docs for r in doc["results"] if r["mode"] == "sim"})
     lines = ["| " + " | ".join(header) + " |", "|" + "---:|" * len(header)]
     for n in flames:
         cells = [f"{n:,}"]
-        for m, fps in report["fps"].items():
+        for fps in report["fps"].values():
             cells.append(f"{fps[report['flames'].index(n)]:g}" if n in report["flames"] else "")
         for doc, impl, alias in columns:
             row = _lookup(doc["results"], impl, alias, n)
@@ -52,10 +55,10 @@ def markdown(docs: list[dict]) -> str:
                 cells.append("")
                 continue
             text = f"{row['fps']['median']:,.0f}"
-            if impl != "warp":
-                ours = _lookup(doc["results"], "warp", alias, n)
-                if ours:
-                    text += f" ({ours['fps']['median'] / row['fps']['median']:.2f}x)"
+            ours = [r["fps"]["median"] for r in doc["results"]
+                    if r["impl"] in OURS and r["device"] == alias and r["flames"] == n and r["mode"] == "sim"]
+            if impl not in OURS and ours:
+                text += f" ({max(ours) / row['fps']['median']:.2f}x)"
             cells.append(text)
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
