@@ -462,7 +462,7 @@ def agreement(device: str, impl: str) -> dict:
     ``impl`` is a peer or one of our variants (stepped in its calls: all the frames in one, or one by one).
     """
     scene = seed_scene(AGREEMENT_FLAMES)
-    ours = sf.Simulator(scene, device=device)
+    ours = sf.Simulator(scene, device=device, variant="reference")
     ours.step(AGREEMENT_FRAMES)
     runner = Runner(Case(impl, device, AGREEMENT_FLAMES), scene)
     runner.step(AGREEMENT_FRAMES)

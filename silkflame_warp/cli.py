@@ -7,7 +7,7 @@ import logging
 import sys
 import time
 
-from .params import ParamError
+from .params import VARIANTS, ParamError
 
 __all__ = ["main"]
 
@@ -45,7 +45,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
         width, height = _parse_size(args.size)
     scene = Scene.load(args.scene)
     frames = scene.frames if args.frames is None else args.frames
-    sim = Simulator(scene, device=args.device)
+    sim = Simulator(scene, device=args.device, variant=args.variant)
     flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
     print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}")
     stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name), clip_frames=args.clip_frames,
@@ -89,7 +89,7 @@ def _cmd_render(args: argparse.Namespace) -> None:
     if not 0.0 < fps < float("inf"):
         raise ParamError(f"--fps {fps!r}: must be a finite number > 0")
     mode = "wireframe" if args.wireframe else "cloth" if args.no_texture else None
-    sim = Simulator(scene, device=args.device)
+    sim = Simulator(scene, device=args.device, variant=args.variant)
     renderer = Renderer(sim, width, height, camera=camera, mode=mode, glow=args.glow)
     progress = ProgressBar(f"{scene.name}")
     images = [renderer.render()] if animated else []
@@ -149,6 +149,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scene", help="scene .toml file, or the name of a packaged scene (e.g. torch)")
     run.add_argument("--frames", type=int, help="frames to simulate (default: the scene's frames)")
     run.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
+    run.add_argument("--variant", choices=("auto", *VARIANTS), default="auto",
+                     help="step implementation (default auto: tiled on CUDA, fused on the CPU, reference for "
+                          "scenes with heat or colliders)")
     run.add_argument("--out", help="write all frames to this file: .usda, .usdc, .usd, .usdz or .npz")
     run.add_argument("--clip-frames", type=int, metavar="N",
                      help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
@@ -174,6 +177,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="camera position, target and vertical field of view in degrees "
                              "(default: frame all flames)")
     render.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
+    render.add_argument("--variant", choices=("auto", *VARIANTS), default="auto",
+                        help="step implementation (default auto, as for run)")
     render.add_argument("--every", type=int, metavar="K",
                         help="animations: draw every K-th frame (default: about 30 images per simulated second)")
     render.add_argument("--fps", type=float, help="animations: images per second (default: real time)")

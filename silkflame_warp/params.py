@@ -20,7 +20,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLLIDER_TYPES", "Cloth", "Collider", "FlameParams", "ParamError"]
+__all__ = ["COLLIDER_TYPES", "VARIANTS", "Cloth", "Collider", "FlameParams", "ParamError"]
+
+
+VARIANTS = ("reference", "fused", "tiled")
+"""Step implementations a :class:`~silkflame_warp.Simulator` can use; ``variant="auto"`` picks one of them."""
 
 
 class ParamError(ValueError):

@@ -19,16 +19,12 @@ from .kernels import (
     launch_update_heat,
 )
 from .model import Model, State
-from .params import Collider, FlameParams, ParamError
+from .params import VARIANTS, Collider, FlameParams, ParamError
 from .scene import Scene
 
 __all__ = ["VARIANTS", "SimulationError", "Simulator", "resolve_device"]
 
 log = logging.getLogger("silkflame_warp")
-
-VARIANTS = ("reference", "fused", "tiled")
-"""Step implementations a :class:`Simulator` can use."""
-
 
 class SimulationError(RuntimeError):
     """The simulation produced non-finite positions."""
@@ -86,7 +82,8 @@ class Simulator:
 
     Both cover the plain model only: for a scene with colliders or the heat model the simulator
     uses the reference variant instead and says so once in the log (:attr:`variant` tells which
-    one runs).
+    one runs). The default, ``"auto"``, picks the fastest variant that covers the scene: tiled on
+    CUDA, fused on the CPU, reference for colliders or heat.
 
     Colliders are placed before each frame, at where they are at the frame's end: keyed ones
     from their path, others where :meth:`move_collider` last put them. Their end velocities over
@@ -96,7 +93,7 @@ class Simulator:
     Args:
         scene: The flames to simulate.
         device: Where to run; see :func:`resolve_device`.
-        variant: ``"reference"`` (default), ``"fused"`` or ``"tiled"``.
+        variant: ``"auto"`` (default), ``"reference"``, ``"fused"`` or ``"tiled"``.
 
     Raises:
         ParamError: An unknown variant.
@@ -108,17 +105,20 @@ class Simulator:
         (4, 100, 3)
     """
 
-    def __init__(self, scene: Scene, device: str | wp.context.Device | None = None, variant: str = "reference"):
-        if variant not in VARIANTS:
-            raise ParamError(f"variant = {variant!r}: must be one of {', '.join(map(repr, VARIANTS))}")
+    def __init__(self, scene: Scene, device: str | wp.context.Device | None = None, variant: str = "auto"):
+        if variant not in ("auto", *VARIANTS):
+            raise ParamError(f"variant = {variant!r}: must be one of {', '.join(map(repr, ('auto', *VARIANTS)))}")
         self.device = resolve_device(device)
+        plain = not (scene.heat or scene.colliders)
+        if variant == "auto":
+            variant = "reference" if not plain else "tiled" if self.device.is_cuda else "fused"
         self.scene = scene
         self.model = Model(scene, self.device)
         self.state: State = self.model.state()
         self.frame = 0
         self._graph = None
         self._earliest = None
-        if variant != "reference" and (scene.heat or scene.colliders):
+        if variant != "reference" and not plain:
             log.info("the %s variant covers neither colliders nor the heat model; using the reference variant",
                      variant)
             variant = "reference"

@@ -248,7 +248,7 @@ def test_cuda_graph_replays_the_same_frames():
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
     scene = Scene.load("variety")
-    gpu, cpu = Simulator(scene, device="cuda:0"), Simulator(scene, device="cpu")
+    gpu, cpu = Simulator(scene, device="cuda:0", variant="reference"), Simulator(scene, device="cpu")
     for _ in range(3):
         gpu.step(40)
         cpu.step(40)

@@ -44,7 +44,7 @@ SCENES = {"torch": lambda: Scene.load("torch"), "variety": lambda: Scene.load("v
 def test_variant_matches_reference_kernels_and_float64_numpy(device, variant, name):
     scene = SCENES[name]()
     fast = Simulator(scene, device=device, variant=variant)
-    reference = Simulator(scene, device=device)
+    reference = Simulator(scene, device=device, variant="reference")
     numpy_ref = NumpySimulator(scene)
     assert fast.variant == variant
     for frames in (50, 1, 49, 100):  # 200 frames, in calls of several sizes, odd and even step counts
@@ -76,7 +76,8 @@ def test_wind_schedule_is_exact_at_boundaries(device, variant):
     np.testing.assert_allclose(dv, np.round(dv), atol=1e-3)
     np.testing.assert_array_equal(np.round(dv).astype(bool), (np.arange(frames) % 600) < 100)
     # all the frames in one call: the steps' clock readings inside the launch are the same
-    once, reference = Simulator(scene, device=device, variant=variant), Simulator(scene, device=device)
+    once = Simulator(scene, device=device, variant=variant)
+    reference = Simulator(scene, device=device, variant="reference")
     once.step(frames)
     reference.step(frames)
     same(once.velocities(), reference.velocities(), device, variant)
@@ -134,3 +135,13 @@ def test_variant_is_validated_and_falls_back_for_heat_and_colliders(caplog, vari
             sim = Simulator(Scene.load(name), device="cpu", variant=variant)
         assert sim.variant == "reference"
         assert sum("reference variant" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_auto_picks_the_fastest_variant_that_covers_the_scene(device, caplog):
+    expected = "tiled" if device.startswith("cuda") else "fused"
+    assert Simulator(Scene.load("torch"), device=device).variant == expected
+    with caplog.at_level(logging.INFO, logger="silkflame_warp"):
+        caplog.clear()
+        assert Simulator(Scene.load("hearth"), device=device).variant == "reference"  # heat
+        assert Simulator(Scene.load("torch_sphere"), device=device, variant="auto").variant == "reference"
+    assert not any("variant" in r.getMessage() for r in caplog.records)  # a choice, not a fallback
