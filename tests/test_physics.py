@@ -10,6 +10,7 @@ from silkflame_warp.simulator import VARIANTS
 from silkflame_warp.stability import max_stable_dt
 
 CALM = dict(buoyancy=0.0, wind=(0.0, 0.0, 0.0))
+ALL_VARIANTS = pytest.mark.parametrize("variant", VARIANTS)
 
 
 def top_row_oscillation(device, k, c, m, frames, dt=0.01, lift=0.3):
@@ -79,7 +80,6 @@ def test_internal_forces_sum_to_zero(device, rng):
     np.testing.assert_allclose(torque / scale[:, None], 0.0, atol=1e-5)
 
 
-ALL_VARIANTS = pytest.mark.parametrize("variant", VARIANTS)
 
 
 @ALL_VARIANTS
@@ -129,19 +129,20 @@ def test_wind_phase_and_timings(device):
     assert wind_gates(device, 50, wind_off=0.0).all()
 
 
-def test_flames_are_independent_of_batch_and_position(device):
+@ALL_VARIANTS
+def test_flames_are_independent_of_batch_and_position(device, variant):
     params = dict(stiffness=120.0, buoyancy=7.0, wind=(2.0, 0.0, -9.0), phase=0.7, mass=9.0, damping=0.2)
-    alone = Simulator(Scene.grid(1, FlameParams(**params)), device=device)
+    alone = Simulator(Scene.grid(1, FlameParams(**params)), device=device, variant=variant)
     others = FlameParams(**{k: [v if not isinstance(v, tuple) else v] * 5 for k, v in params.items()})
     others.buoyancy = [3.0, 4.0, 7.0, 11.0, -2.0]
     others.stiffness = [60.0, 200.0, 120.0, 90.0, 150.0]
     offsets = np.array([[0, 0, 0], [12, 0, 0], [5.0e4, 0.0, -3.0e4], [24, 0, 0], [36, 0, 0]])
-    batch = Simulator(Scene(offsets=offsets, params=others), device=device)
+    batch = Simulator(Scene(offsets=offsets, params=others), device=device, variant=variant)
     alone.step(300)
     batch.step(300)
     mine = batch.positions(local=True)[2]
     np.testing.assert_allclose(mine, alone.positions(local=True)[0], rtol=0, atol=2e-5)
-    if device == "cpu":  # serial atomics: bit for bit, however far from the origin the flame stands
+    if device == "cpu" or variant != "reference":  # no atomics in any order: bit for bit, however far away
         np.testing.assert_array_equal(mine, alone.positions(local=True)[0])
     world = batch.positions()[2]
     np.testing.assert_allclose(world - offsets[2], mine, atol=0.02)  # float32 output at 5e4 m: ~4 mm
