@@ -18,8 +18,9 @@ Only the plain model is covered: no colliders, no heat model. The kernel is spec
 cloth's point count (a tile's shape is fixed when it is compiled); a cloth of n points takes
 ``4 * 12 * n`` bytes of shared memory per block.
 
-On the CPU, Warp runs a block's lanes one after another on one core, so this variant is slower
-there than the thread-per-flame one (:mod:`.fused`); it is built for CUDA.
+On the CPU, Warp runs one lane per block, which then walks all of its flame's points, and a launch
+runs on one core, so this variant is slower there than the thread-per-flame one (:mod:`.fused`);
+it is built for CUDA.
 """
 
 from __future__ import annotations

@@ -97,6 +97,8 @@ def test_slices_of_flames_step_alike(device):
 
 def test_tiled_block_size_does_not_change_results(device):
     """One lane per point or several points per lane: each point sums the same springs in the same order."""
+    if device == "cpu":
+        pytest.skip("the CPU runs one lane per block, whatever the block size")
     scene = shear_flexion_scene()  # 63 points
     sims = [Simulator(scene, device=device, variant="tiled") for _ in range(3)]
     assert sims[0]._stepper.block_dim == 64
