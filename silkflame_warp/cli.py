@@ -47,7 +47,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
     frames = scene.frames if args.frames is None else args.frames
     sim = Simulator(scene, device=args.device, variant=args.variant)
     flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
-    print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}")
+    print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}, {sim.variant} variant")
     stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name), clip_frames=args.clip_frames,
                      velocities=args.velocities)
     line = f"simulated {frames} frames in {stats.sim_seconds:.3f} s: {stats.sim_fps:,.0f} frames/s"
