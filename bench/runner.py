@@ -646,7 +646,7 @@ def plot(doc: dict, path: Path) -> str | None:
     fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
     for m, fps in report["fps"].items():
         ax.plot(report["flames"], fps, "--", marker=".", label=f"report {m}: {report['machines'][m]} (render loop)")
-    styles = {"warp": "-", "warp-fused": "-.", "warp-tiled": "--", "warp-tiled-1": (0, (3, 1, 1, 1)),
+    styles = {"warp": "-", "warp-fused": "-.", "warp-tiled": "--", "warp-tiled-1": "-",
               "numpy": ":", "newton": ":"}
     for impl in styles:
         for alias in doc["devices"]:

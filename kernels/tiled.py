@@ -165,8 +165,12 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     return step_flames_tiled
 
 
-def default_block_dim(n_points: int) -> int:
-    """Lanes per block: one per point, rounded up to whole warps of 32, at most 256."""
+def default_block_dim(n_points: int, n_flames: int, device) -> int:
+    """Lanes per block: while the flames leave multiprocessors idle, one per point (rounded up to whole
+    warps of 32, at most 256) to finish each step soonest; once they fill every multiprocessor's 32
+    block slots, one warp, whose barriers cost least."""
+    if device.is_cuda and n_flames >= 32 * device.sm_count:
+        return 32
     return min(256, -(-n_points // 32) * 32)
 
 
@@ -186,7 +190,7 @@ class TiledStepper:
 
     def __init__(self, model, state, dt: float, block_dim: int | None = None):
         self.model, self.state = model, state
-        self.block_dim = block_dim or default_block_dim(model.n_points)
+        self.block_dim = block_dim or default_block_dim(model.n_points, model.n_flames, model.device)
         self._launch = wp.launch_tiled(
             step_flames_tiled(*model.topology.grid), dim=[model.n_flames],
             inputs=[0, model.point_free, model.stiffness, model.rest_length, model.damping,
