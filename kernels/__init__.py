@@ -14,6 +14,8 @@ from .integrate import (
     integrate_points,
     launch_advance_clock,
     launch_integrate_points,
+    launch_set_rest_pose,
+    set_rest_pose,
 )
 from .raster import (
     draw_lines,
@@ -45,6 +47,7 @@ __all__ = [
     "launch_draw_lines",
     "launch_eval_spring_forces",
     "launch_integrate_points",
+    "launch_set_rest_pose",
     "launch_project_points",
     "launch_rasterize_triangles",
     "launch_resolve_blended",
@@ -54,6 +57,7 @@ __all__ = [
     "rasterize_triangles",
     "resolve_blended",
     "resolve_colour",
+    "set_rest_pose",
     "step_flames",
     "step_flames_tiled",
     "update_heat",

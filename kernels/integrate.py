@@ -71,6 +71,19 @@ def integrate_points(
 
 
 @wp.kernel
+def set_rest_pose(rest_points: wp.array(dtype=wp.vec3), x: wp.array2d(dtype=wp.vec3)):
+    """Put every flame's points at the cloth's rest pose (one thread per (flame, point))."""
+    flame, p = wp.tid()
+    x[flame, p] = rest_points[p]
+
+
+def launch_set_rest_pose(model, state) -> None:
+    """Put ``state.x`` at the rest pose, on the device (no per-flame copy crosses from the host)."""
+    wp.launch(set_rest_pose, dim=(model.n_flames, model.n_points), inputs=[model.rest_points], outputs=[state.x],
+              device=model.device)
+
+
+@wp.kernel
 def advance_clock(n_steps: int, clock: wp.array(dtype=wp.int64)):
     """Count ``n_steps`` completed steps. The clock lives on the device so a captured graph can replay."""
     clock[0] = clock[0] + wp.int64(n_steps)

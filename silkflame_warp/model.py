@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .kernels import launch_set_rest_pose
 from .params import FlameParams
 from .scene import Scene
 from .topology import Topology
@@ -61,6 +62,7 @@ class Model:
         springs: ``(n_springs,)`` vec2i spring endpoints (point indices within a flame).
         spring_kind: ``(n_springs,)`` int32 spring family.
         point_free: ``(n_points,)`` float32, 0 for pinned points, 1 otherwise.
+        rest_points: ``(n_points,)`` vec3 rest pose in the flame's local frame, metres.
         stiffness: ``(n_flames,)`` vec3 spring constants (structural, shear, flexion), N/m.
         rest_length: ``(n_flames,)`` vec3 rest lengths (structural, shear, flexion), metres.
         damping: ``(n_flames,)`` float32 spring damping, N s/m.
@@ -91,6 +93,7 @@ class Model:
             self.springs = wp.array(topo.springs, dtype=wp.vec2i)
             self.spring_kind = wp.array(topo.spring_kind, dtype=wp.int32)
             self.point_free = wp.array((~topo.pinned).astype(np.float32), dtype=float)
+            self.rest_points = wp.array(topo.rest_points.astype(np.float32), dtype=wp.vec3)
             n = self.n_flames
             self.stiffness = wp.empty(n, dtype=wp.vec3)
             self.rest_length = wp.empty(n, dtype=wp.vec3)
@@ -150,12 +153,12 @@ class Model:
     def state(self) -> State:
         """Allocate a new state at rest: every flame at the cloth's rest pose, velocities zero."""
         with wp.ScopedDevice(self.device):
-            s = State(
+            s = State(  # reset_state fills every array
                 x=wp.empty((self.n_flames, self.n_points), dtype=wp.vec3),
-                v=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
-                f=wp.zeros((self.n_flames, self.n_points), dtype=wp.vec3),
-                temperature=wp.zeros((self.n_flames, self.n_points), dtype=float),
-                clock=wp.zeros(1, dtype=wp.int64),
+                v=wp.empty((self.n_flames, self.n_points), dtype=wp.vec3),
+                f=wp.empty((self.n_flames, self.n_points), dtype=wp.vec3),
+                temperature=wp.empty((self.n_flames, self.n_points), dtype=float),
+                clock=wp.empty(1, dtype=wp.int64),
                 first_nonfinite=wp.empty(self.n_flames, dtype=wp.int64),
             )
         self.reset_state(s)
@@ -163,8 +166,7 @@ class Model:
 
     def reset_state(self, state: State) -> None:
         """Put ``state`` back at rest and its clock at zero, in place."""
-        rest = self.topology.rest_points.astype(np.float32)
-        state.x.assign(np.broadcast_to(rest, (self.n_flames, *rest.shape)))
+        launch_set_rest_pose(self, state)
         state.v.zero_()
         state.f.zero_()
         state.temperature.zero_()
