@@ -16,15 +16,19 @@ from .runner import OURS, _lookup, plot
 
 
 def merge(docs: list[dict]) -> dict:
-    """One document whose devices and results are those of every run, devices renamed per host."""
+    """One document for plotting: a device per hardware name, each (implementation, flames) row from the
+    last run that measured it (ratios are never taken across runs: see :func:`markdown`)."""
     merged = dict(docs[0], devices={}, results=[])
+    rows = {}
     for doc in docs:
         host = f"{doc['host']['cpu_count']} cores"
         for alias, device in doc["devices"].items():
-            key = alias if alias not in merged["devices"] else f"{alias} ({host})"
             name = device["name"] + (f", {host}" if device["kind"] == "cpu" else "")
-            merged["devices"][key] = dict(device, name=name)
-            merged["results"] += [dict(r, device=key) for r in doc["results"] if r["device"] == alias]
+            merged["devices"][name] = dict(device, name=name)
+            for r in doc["results"]:
+                if r["device"] == alias:
+                    rows[(r["impl"], name, r["flames"], r["mode"])] = dict(r, device=name)
+    merged["results"] = list(rows.values())
     return merged
 
 

@@ -101,10 +101,10 @@ class Ours:
 
 
 OURS = {
-    "warp": Ours("reference", 0, "ours", "touched"),
+    "warp": Ours("reference", 0, "ours reference", "touched"),
     "warp-fused": Ours("fused", 0, "ours fused", "touched_fused"),
     "warp-tiled": Ours("tiled", 0, "ours tiled", None, cuda_only=True),
-    "warp-tiled-1": Ours("tiled", 1, "ours tiled 1/call", "touched_tiled", cuda_only=True),
+    "warp-tiled-1": Ours("tiled", 1, "ours tiled, 1 frame/call", "touched_tiled", cuda_only=True),
 }
 """Our implementations, by bench name; ``warp`` (the reference variant) is what the peers are checked against."""
 AGREEMENT_FRAMES, AGREEMENT_FLAMES, AGREEMENT_TOLERANCE_M = 200, 4, 1e-3
@@ -643,7 +643,8 @@ def plot(doc: dict, path: Path) -> str | None:
     except ImportError:
         return "matplotlib not installed: no plot (install the bench extra: pip install .[bench])"
     report, results = doc["report"], doc["results"]
-    fig, ax = plt.subplots(figsize=(9, 6), dpi=100)
+    fig, ax = plt.subplots(figsize=(12, 6), dpi=100)
+    where = {a: a if a == d["name"] else f"{a}: {d['name']}" for a, d in doc["devices"].items()}
     for m, fps in report["fps"].items():
         ax.plot(report["flames"], fps, "--", marker=".", label=f"report {m}: {report['machines'][m]} (render loop)")
     styles = {"warp": "-", "warp-fused": "-.", "warp-tiled": "--", "warp-tiled-1": "-",
@@ -657,15 +658,14 @@ def plot(doc: dict, path: Path) -> str | None:
                 mine = impl.startswith("warp")
                 ax.plot([r["flames"] for r in rows], [r["fps"]["median"] for r in rows], styles[impl],
                         marker="o" if mine else "s", linewidth=2 if mine else 1.5,
-                        label=f"{name} {alias}: {doc['devices'][alias]['name']} (simulation)")
+                        label=f"{name}, {where[alias]} (simulation)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("flames (10 x 10 points each)")
     ax.set_ylabel("frames / s")
     ax.grid(True, which="both", alpha=0.3)
-    ax.set_title("Seed workload: frames/s against flames\n" +
-                 ", ".join(f"{a}: {d['name']}" for a, d in doc["devices"].items()), fontsize=10)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.set_title("Seed workload: frames/s against flames", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
