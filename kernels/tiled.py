@@ -3,20 +3,21 @@
 One block owns one flame and runs every step asked for in one launch. At the start each lane
 copies its points' positions and velocities from device memory into the block's shared memory;
 at the end it copies them back. In between nothing leaves the chip: per step each lane gathers
-the forces on its point from the point's neighbour list (each spring is evaluated once from
-each end, so no two lanes write the same force and there are no atomics), integrates it, and
-writes the result into the other half of a double buffer, so that every lane reads the state of
-the step before. A barrier separates the steps (it comes with each write,
-``wp.tile_scatter_masked``). Device memory then sees each point's state read and written once
-per launch: 48 bytes per point, however many steps the launch runs.
+the forces on its point from its grid neighbours (each spring is evaluated once from each end,
+so no two lanes write the same force and there are no atomics), integrates it, and writes the
+result into the other half of a double buffer, so that every lane reads the state of the step
+before. A barrier follows each write (``wp.tile_scatter_masked``). Device memory then sees each
+point's state read and written once per launch: 48 bytes per point, however many steps the
+launch runs.
 
 The arithmetic per spring and per point is the reference's (:func:`~.springs.spring_force`, the
-same integrator and wind gate), but each point sums its springs in neighbour order rather than
-spring order, so results agree with the reference path to rounding, not bit for bit.
+same integrator and wind gate), compiled with fast math (approximate division and square root),
+and each point sums its springs in neighbour order rather than spring order, so results agree
+with the reference path to rounding, not bit for bit.
 
 Only the plain model is covered: no colliders, no heat model. The kernel is specialised to the
-cloth's point count (a tile's shape is fixed when it is compiled); a cloth of n points takes
-``4 * 12 * n`` bytes of shared memory per block.
+cloth's grid (a tile's shape is fixed when it is compiled), and a block holds its flame in
+:data:`SHARED_BYTES_PER_POINT` bytes a point; :meth:`TiledStepper.fits` says whether a cloth fits.
 
 On the CPU, Warp runs one lane per block, which then walks all of its flame's points, and a launch
 runs on one core, so this variant is slower there than the thread-per-flame one (:mod:`.fused`);
@@ -187,6 +188,13 @@ class TiledStepper:
         dt: Seconds per step.
         block_dim: Lanes per block; ``None`` for :func:`default_block_dim`.
     """
+
+    @staticmethod
+    def fits(n_points: int, device) -> bool:
+        """Whether a flame of ``n_points`` points fits one block's shared memory on ``device``
+        (on the CPU, where tiles live on the stack, 48 KiB)."""
+        limit = device.max_shared_memory_per_block if device.is_cuda else 48 * 1024
+        return n_points * SHARED_BYTES_PER_POINT + 4 * GATE_STEPS <= limit
 
     def __init__(self, model, state, dt: float, block_dim: int | None = None):
         self.model, self.state = model, state

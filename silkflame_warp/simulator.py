@@ -82,8 +82,9 @@ class Simulator:
 
     Both cover the plain model only: for a scene with colliders or the heat model the simulator
     uses the reference variant instead and says so once in the log (:attr:`variant` tells which
-    one runs). The default, ``"auto"``, picks the fastest variant that covers the scene: tiled on
-    CUDA, fused on the CPU, reference for colliders or heat.
+    one runs), and a cloth too large for one block's shared memory runs the fused variant instead
+    of the tiled one. The default, ``"auto"``, picks the fastest variant that covers the scene:
+    tiled on CUDA, fused on the CPU, reference for colliders or heat.
 
     Colliders are placed before each frame, at where they are at the frame's end: keyed ones
     from their path, others where :meth:`move_collider` last put them. Their end velocities over
@@ -110,8 +111,9 @@ class Simulator:
             raise ParamError(f"variant = {variant!r}: must be one of {', '.join(map(repr, ('auto', *VARIANTS)))}")
         self.device = resolve_device(device)
         plain = not (scene.heat or scene.colliders)
+        fits = TiledStepper.fits(scene.cloth.n_points, self.device)
         if variant == "auto":
-            variant = "reference" if not plain else "tiled" if self.device.is_cuda else "fused"
+            variant = "reference" if not plain else "tiled" if self.device.is_cuda and fits else "fused"
         self.scene = scene
         self.model = Model(scene, self.device)
         self.state: State = self.model.state()
@@ -122,6 +124,10 @@ class Simulator:
             log.info("the %s variant covers neither colliders nor the heat model; using the reference variant",
                      variant)
             variant = "reference"
+        if variant == "tiled" and not fits:
+            log.info("a %d-point flame does not fit the tiled variant's shared memory; using the fused variant",
+                     scene.cloth.n_points)
+            variant = "fused"
         stepper = {"fused": FusedStepper, "tiled": TiledStepper}.get(variant)
         self._stepper = stepper and stepper(self.model, self.state, scene.sim_dt)
         self.variant = variant

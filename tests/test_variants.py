@@ -147,3 +147,17 @@ def test_auto_picks_the_fastest_variant_that_covers_the_scene(device, caplog):
         assert Simulator(Scene.load("hearth"), device=device).variant == "reference"  # heat
         assert Simulator(Scene.load("torch_sphere"), device=device, variant="auto").variant == "reference"
     assert not any("variant" in r.getMessage() for r in caplog.records)  # a choice, not a fallback
+
+
+def test_a_cloth_too_large_for_shared_memory_runs_the_fused_variant(caplog):
+    cloth = Cloth(width=40, height=40)  # 1,600 points: 76,800 bytes of shared memory, over the CPU's 48 KiB
+    scene = Scene.grid(2, cloth=cloth)
+    with caplog.at_level(logging.INFO, logger="silkflame_warp"):
+        sim = Simulator(scene, device="cpu", variant="tiled")
+    assert sim.variant == "fused"
+    assert any("does not fit" in r.getMessage() for r in caplog.records)
+    assert TiledStepper.fits(1000, sim.device) and not TiledStepper.fits(1024, sim.device)
+    reference = Simulator(scene, device="cpu", variant="reference")
+    sim.step(20)
+    reference.step(20)
+    np.testing.assert_array_equal(sim.positions(local=True), reference.positions(local=True))
