@@ -26,9 +26,8 @@ from itertools import pairwise
 
 import warp as wp
 
-from ..topology import SHEAR, STRUCTURAL
 from .integrate import launch_advance_clock, wind_is_on
-from .springs import spring_force
+from .springs import family_value, offsets_matrix, spring_force
 
 
 @functools.cache
@@ -37,7 +36,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
     ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`); compiled once per grid."""
     n_points = width * height
     n_offsets = len(offsets)
-    offsets_m = wp.types.matrix(shape=(n_offsets, 3), dtype=int)(*[v for row in offsets for v in row])
+    offsets_m = offsets_matrix(offsets)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": n_offsets})
     def step_flames(
@@ -94,8 +93,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                 rows = offsets_m[e, 0]
                 cols = offsets_m[e, 1]
                 family = offsets_m[e, 2]
-                kf = wp.where(family == STRUCTURAL, k[0], wp.where(family == SHEAR, k[1], k[2]))
-                lf = wp.where(family == STRUCTURAL, rest[0], wp.where(family == SHEAR, rest[1], rest[2]))
+                kf = family_value(k, family)
+                lf = family_value(rest, family)
                 shift_b = rows * width + cols
                 for r in range(height - rows):
                     for col in range(wp.max(0, -cols), width - wp.max(0, cols)):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from ..topology import SHEAR, STRUCTURAL
+
 
 @wp.func
 def spring_force(xa: wp.vec3, xb: wp.vec3, va: wp.vec3, vb: wp.vec3, k: float, rest: float, c: float) -> wp.vec3:
@@ -18,6 +20,18 @@ def spring_force(xa: wp.vec3, xb: wp.vec3, va: wp.vec3, vb: wp.vec3, k: float, r
         return wp.vec3(0.0)
     n = d / length
     return (k * (length - rest) + c * wp.dot(vb - va, n)) * n
+
+
+@wp.func
+def family_value(values: wp.vec3, family: int) -> float:
+    """A flame's (structural, shear, flexion) value for ``family``, chosen without indexing by a run-time
+    value (which on CUDA would put ``values`` in local memory)."""
+    return wp.where(family == STRUCTURAL, values[0], wp.where(family == SHEAR, values[1], values[2]))
+
+
+def offsets_matrix(offsets) -> wp.types.matrix:
+    """Grid spring offsets ``(rows, columns, family)`` as a compile-time int matrix, one row each."""
+    return wp.types.matrix(shape=(len(offsets), 3), dtype=int)(*[v for row in offsets for v in row])
 
 
 @wp.kernel

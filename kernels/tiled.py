@@ -30,9 +30,8 @@ import functools
 
 import warp as wp
 
-from ..topology import SHEAR, STRUCTURAL
 from .integrate import launch_advance_clock, wind_is_on
-from .springs import spring_force
+from .springs import family_value, offsets_matrix, spring_force
 
 point_state = wp.types.vector(length=6, dtype=float)
 """A point's position and velocity, one shared-memory element: one write (and barrier) per point and step."""
@@ -61,7 +60,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     n_points = width * height
     stencil = [*offsets, *((-rows, -cols, family) for rows, cols, family in offsets)]
     n_springs = len(stencil)
-    stencil_m = wp.types.matrix(shape=(n_springs, 3), dtype=int)(*[v for row in stencil for v in row])
+    stencil_m = offsets_matrix(stencil)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": True, "max_unroll": n_springs})
     def step_flames_tiled(
@@ -143,8 +142,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                         family = stencil_m[e, 2]
                         if r >= 0 and r < height and cc >= 0 and cc < width:
                             other = wp.tile_extract(states, old, r * width + cc)
-                            kf = wp.where(family == STRUCTURAL, k[0], wp.where(family == SHEAR, k[1], k[2]))
-                            lf = wp.where(family == STRUCTURAL, rest[0], wp.where(family == SHEAR, rest[1], rest[2]))
+                            kf = family_value(k, family)
+                            lf = family_value(rest, family)
                             force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, c)
                     force = force + lift
                     if windy:
