@@ -3,12 +3,16 @@
 The reference path (:mod:`.springs`, :mod:`.integrate`) takes four launches per step: zero the
 forces, one thread per (flame, spring) adding each spring's force to its ends with atomics, one
 thread per (flame, point) integrating, and a clock tick. Here one thread owns one flame and runs
-every step asked for: per step it evaluates each spring once, from the positions and velocities
-before the step, and adds its force to both ends in the flame's own force row (no other thread
-writes that row, so there are no atomics), then integrates every point. The arithmetic and its
-order are the reference's (springs in index order, then the same integrator), so on the CPU,
-where the reference's atomics also run in spring order, the two paths agree bit for bit. On
-CUDA the reference's atomics add in any order; the paths then agree to rounding.
+every step asked for, each in one pass over the points in order. At point p it evaluates the
+springs from p to later points (the grid offsets of
+:func:`~silkflame_warp.topology.spring_offsets`), adds their forces to what the springs from
+earlier points left in p's slot of the flame's force row, subtracts each from its other end's
+slot, and integrates p at once: every spring at p has then been evaluated, and the later
+points it reaches still hold their positions from before the step. No other thread writes the
+row, so there are no atomics, and the row is read, written and cleared in the same pass. The
+arithmetic is the reference's (:func:`~.springs.spring_force`, the same integrator and wind
+gate); each point sums its springs in a different order, so results agree with the reference
+path to rounding.
 
 Only the plain model is covered: no colliders, no heat model.
 
@@ -60,13 +64,12 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
     ):
         """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
 
-        One thread per flame. Per step: the flame's force row is zeroed; each spring (a, b), with
-        d = x_b - x_a, n = d / |d|, adds (k (|d| - L0) + c ((v_b - v_a) . n)) n to f_a and subtracts
-        it from f_b (a spring of zero length adds nothing), all from the positions and velocities
-        before the step, springs in the topology's order (offset by offset, row by row); then
-        every free point takes v <- v + dt (f + buoyancy + wind) / m, x <- x + dt v, with the wind
-        gated by :func:`~.integrate.wind_is_on`, and pinned points keep their position with zero
-        velocity. A free point whose new position is not finite records the step in
+        One thread per flame, one pass over the points per step (the force row is cleared at the
+        start and left clear). Each spring (a, b), with d = x_b - x_a, n = d / |d|, adds
+        (k (|d| - L0) + c ((v_b - v_a) . n)) n to f_a and subtracts it from f_b (a spring of zero
+        length adds nothing), from the positions and velocities before the step; every free
+        point takes v <- v + dt (f + buoyancy + wind) / m, x <- x + dt v, with the wind gated by
+        :func:`~.integrate.wind_is_on`, and pinned points keep their position with zero velocity. A free point whose new position is not finite records the step in
         ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it by
         ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
@@ -85,38 +88,39 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         on = wind_on[flame]
         off = wind_off[flame]
         shift = phase[flame]
+        for p in range(n_points):
+            ff[p] = wp.vec3(0.0)
         for i in range(n_steps):
             step = start + wp.int64(i)
-            for p in range(n_points):
-                ff[p] = wp.vec3(0.0)
-            for e in range(n_offsets):
-                rows = offsets_m[e, 0]
-                cols = offsets_m[e, 1]
-                family = offsets_m[e, 2]
-                kf = family_value(k, family)
-                lf = family_value(rest, family)
-                shift_b = rows * width + cols
-                for r in range(height - rows):
-                    for col in range(wp.max(0, -cols), width - wp.max(0, cols)):
-                        a = r * width + col
-                        b = a + shift_b
-                        force = spring_force(xf[a], xf[b], vf[a], vf[b], kf, lf, c)
-                        ff[a] = ff[a] + force
-                        ff[b] = ff[b] - force
             windy = wind_is_on(step, dt, shift, on, off)
-            for p in range(n_points):
-                if point_free[p] == 0.0:
-                    vf[p] = wp.vec3(0.0)
-                else:
-                    force = ff[p] + lift
-                    if windy:
-                        force = force + push
-                    vel = vf[p] + force * gain
-                    pos = xf[p] + vel * h
-                    if not wp.isfinite(pos):
-                        wp.atomic_min(first_nonfinite, flame, step)
-                    vf[p] = vel
-                    xf[p] = pos
+            for row in range(height):
+                for col in range(width):
+                    p = row * width + col
+                    pos = xf[p]
+                    vel = vf[p]
+                    force = ff[p]  # what the springs from earlier points left here
+                    for e in range(n_offsets):
+                        rows = offsets_m[e, 0]
+                        cols = offsets_m[e, 1]
+                        if row + rows < height and col + cols >= 0 and col + cols < width:
+                            b = p + rows * width + cols
+                            pull = spring_force(pos, xf[b], vel, vf[b], family_value(k, offsets_m[e, 2]),
+                                                family_value(rest, offsets_m[e, 2]), c)
+                            force = force + pull
+                            ff[b] = ff[b] - pull
+                    ff[p] = wp.vec3(0.0)  # for the next step
+                    if point_free[p] == 0.0:
+                        vf[p] = wp.vec3(0.0)
+                    else:
+                        force = force + lift
+                        if windy:
+                            force = force + push
+                        vel = vel + force * gain
+                        pos = pos + vel * h
+                        if not wp.isfinite(pos):
+                            wp.atomic_min(first_nonfinite, flame, step)
+                        vf[p] = vel
+                        xf[p] = pos
 
     return step_flames
 

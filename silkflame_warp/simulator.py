@@ -71,8 +71,8 @@ class Simulator:
     The ``"fused"`` variant (:mod:`silkflame_warp.kernels.fused`) runs every step of a
     :meth:`step` call in one launch, one thread per flame, which adds its springs' forces into its
     own force row without atomics (on the CPU, one launch per core, each over a slice of the
-    flames, from as many host threads). Results agree with the reference variant's: bit for bit
-    on the CPU, to rounding on CUDA. It is the fastest variant on the CPU.
+    flames, from as many host threads). Results agree with the reference variant's to rounding.
+    It is the fastest variant on the CPU.
 
     The ``"tiled"`` variant (:mod:`silkflame_warp.kernels.tiled`) also runs every step of a call in
     one launch, with one thread block per flame that keeps the flame's points in shared memory

@@ -14,12 +14,9 @@ def close(x, x_ref, rtol=1e-4):
     np.testing.assert_allclose(x, x_ref, rtol=rtol, atol=rtol * np.abs(x_ref).max())
 
 
-def same(a, b, device, variant):
-    """Fused on the CPU: bit for bit (the reference's atomics run in spring order there). Else within 1e-5."""
-    if device == "cpu" and variant == "fused":
-        np.testing.assert_array_equal(a, b)
-    else:
-        close(a, b, rtol=1e-5)
+def same(a, b):
+    """The variants sum each point's springs in different orders: within 1e-5."""
+    close(a, b, rtol=1e-5)
 
 
 FAST = pytest.mark.parametrize("variant", ["fused", "tiled"])
@@ -52,9 +49,9 @@ def test_variant_matches_reference_kernels_and_float64_numpy(device, variant, na
         reference.step(frames)
         numpy_ref.step(frames)
         x = fast.positions(local=True)
-        same(x, reference.positions(local=True), device, variant)
+        same(x, reference.positions(local=True))
         close(x, numpy_ref.positions(local=True))
-    same(fast.velocities(), reference.velocities(), device, variant)
+    same(fast.velocities(), reference.velocities())
     close(fast.velocities(), numpy_ref.v)
     assert int(fast.state.clock.numpy()[0]) == 200 * scene.substeps
     assert fast.frame == 200 and fast.time == pytest.approx(200 * scene.frame_dt)
@@ -80,7 +77,7 @@ def test_wind_schedule_is_exact_at_boundaries(device, variant):
     reference = Simulator(scene, device=device, variant="reference")
     once.step(frames)
     reference.step(frames)
-    same(once.velocities(), reference.velocities(), device, variant)
+    same(once.velocities(), reference.velocities())
     np.testing.assert_array_equal(once.velocities(), sim.velocities())
 
 
