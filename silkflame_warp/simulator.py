@@ -26,6 +26,7 @@ __all__ = ["VARIANTS", "SimulationError", "Simulator", "resolve_device"]
 
 log = logging.getLogger("silkflame_warp")
 
+
 class SimulationError(RuntimeError):
     """The simulation produced non-finite positions."""
 
