@@ -220,8 +220,8 @@ def bytes_per_point(topology: Topology) -> dict:
     springs_per_point = topology.n_springs / topology.n_points
     per_spring = 2 * 12 + 2 * 12 + 8 + 4 + 12 + 12 + 4 + 2 * 24
     per_point = 12 + (12 + 12 + 12 + 4 + 4 + 4 + 12 + 12 + 8) + 2 * 12
-    fused_spring = 2 * 12 + 2 * 12 + 8 + 4 + 2 * 24  # flame parameters stay in registers
-    fused_point = 12 + (12 + 12 + 12 + 4) + 2 * 12
+    fused_spring = 12 + 12 + 24  # the other end's x, v and force; the flame's parameters stay in registers
+    fused_point = (12 + 12 + 12 + 4) + (12 + 12 + 12)
     return {"minimum": MIN_BYTES_PER_POINT, "touched": per_point + springs_per_point * per_spring,
             "touched_fused": fused_point + springs_per_point * fused_spring, "touched_tiled": 48 + 4,
             "arithmetic": {
@@ -231,10 +231,10 @@ def bytes_per_point(topology: Topology) -> dict:
                            f"{springs_per_point:g} springs/point x {per_spring} B/spring (x, v of both ends 48; "
                            "endpoints 8; family 4; flame stiffness, rest length 24, damping 4; two atomic "
                            "read-modify-writes of force 48)",
-                "touched_fused": f"fused step: zero force 12 + integrate (read f, x, v 36; pin 4; write x, v 24) = "
+                "touched_fused": f"fused step, one pass: read x, v, f 36, pin 4; write x, v and clear f 36 = "
                                  f"{fused_point} B/point, plus {springs_per_point:g} springs/point x {fused_spring} "
-                                 "B/spring (x, v of both ends 48; endpoints 8; family 4; two read-modify-writes "
-                                 "of force 48); a flame's rows stay in cache over a launch's steps",
+                                 "B/spring (x, v of the later end 24; read-modify-write of its force 24); a "
+                                 "flame's rows stay in cache over a launch's steps",
                 "touched_tiled": "tiled step, one frame per launch: read and write x, v once (48) and the pin "
                                  "flag (4) per point; springs and steps work in shared memory",
                 "bandwidth": "copy bandwidth: bytes read + written per second of a large copy "
