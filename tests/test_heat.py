@@ -11,7 +11,7 @@ WILD = dict(heat_base=40.0, heat_rise=90.0, cooling=9.0, cooling_height=3.0, hea
 
 
 def run(scene, frames=300, device="cpu"):
-    sim = Simulator(scene, device=device)
+    sim = Simulator(scene, device=device, variant="reference")  # the variant that has the heat model
     sim.step(frames)
     return sim
 
