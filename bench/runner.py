@@ -835,7 +835,10 @@ def main(argv=None) -> dict:
                         "its frames/s counts both")
     if hasattr(os, "getloadavg"):
         doc["host"]["load_average_at_end"] = list(os.getloadavg())
-    note = plot(doc, out / "bench.png")
+    try:
+        note = plot(doc, out / "bench.png")
+    except Exception as e:  # noqa: BLE001 - a failed plot must not lose the measurements
+        note = f"plot failed: {type(e).__name__}: {e}"
     doc["plot"] = None if note else "bench.png"
     if note:
         doc["notes"].append(note)
