@@ -36,6 +36,17 @@ def test_run_writes_frames_equal_to_the_api(tmp_path):
     assert list(tmp_path.joinpath("out").iterdir()) == [tmp_path / "out" / "v.npz"]  # no temporary left
 
 
+@pytest.mark.parametrize("variant", ["reference", "tiled"])
+def test_run_variant_is_the_api_variant(tmp_path, variant):
+    result = silkflame(tmp_path, "run", "variety", "--frames", "30", "--device", "cpu", "--variant", variant,
+                       "--out", "v.npz")
+    assert result.returncode == 0, result.stderr
+    assert f"on cpu, {variant} variant" in result.stdout
+    sim = Simulator(Scene.load("variety"), device="cpu", variant=variant)
+    sim.step(30)
+    np.testing.assert_array_equal(np.load(tmp_path / "v.npz")["positions"][-1], sim.positions())
+
+
 def test_run_writes_usd_and_preview(tmp_path):
     import imageio.v3 as iio
 
