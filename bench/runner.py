@@ -322,14 +322,11 @@ def compile_modules(impl: str, device: wp.context.Device) -> float:
         from silkflame_warp.kernels import integrate, springs
 
         modules = [springs, integrate]
-    elif impl == "warp-fused":
-        from silkflame_warp.kernels import fused
+    elif impl in OURS:  # a many-step variant: its kernel is made for the seed workload's grid
+        from silkflame_warp.kernels import step_flames, step_flames_tiled
 
-        modules = [fused.step_flames(*Topology.build(seed_scene(1).cloth).grid).module]
-    elif impl in ("warp-tiled", "warp-tiled-1"):
-        from silkflame_warp.kernels import tiled
-
-        modules = [tiled.step_flames_tiled(*Topology.build(seed_scene(1).cloth).grid).module]
+        factory = {"fused": step_flames, "tiled": step_flames_tiled}[OURS[impl].variant]
+        modules = [factory(*Topology.build(seed_scene(1).cloth).grid).module]
     else:
         newton_peer.NewtonSimulator(seed_scene(1), device=device)
         modules = [newton_peer, importlib.import_module("newton._src.solvers.semi_implicit.kernels_particle"),

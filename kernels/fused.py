@@ -30,7 +30,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .integrate import launch_advance_clock, wind_is_on
+from .integrate import launch_advance_clock, plain_step_inputs, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 
 
@@ -125,12 +125,6 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
     return step_flames
 
 
-def _inputs(model, state, n_steps, dt, lo, hi) -> list:
-    per_flame = [a[lo:hi] for a in (model.stiffness, model.rest_length, model.damping, model.inv_mass,
-                                    model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase)]
-    return [int(n_steps), model.point_free, *per_flame, state.clock, wp.float64(dt)]
-
-
 def _outputs(state, lo, hi) -> list:
     return [a[lo:hi] for a in (state.f, state.x, state.v, state.first_nonfinite)]
 
@@ -158,7 +152,7 @@ class FusedStepper:
         bounds = [n * i // workers for i in range(workers + 1)]
         kernel = step_flames(*model.topology.grid)
         self._launches = [
-            wp.launch(kernel, dim=hi - lo, inputs=_inputs(model, state, 0, dt, lo, hi),
+            wp.launch(kernel, dim=hi - lo, inputs=plain_step_inputs(model, state, dt, lo, hi),
                       outputs=_outputs(state, lo, hi), device=model.device, record_cmd=True)
             for lo, hi in pairwise(bounds) if hi > lo
         ]

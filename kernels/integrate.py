@@ -132,6 +132,16 @@ def launch_advance_clock(model, state, n_steps: int = 1) -> None:
     wp.launch(advance_clock, dim=1, inputs=[int(n_steps)], outputs=[state.clock], device=model.device)
 
 
+def plain_step_inputs(model, state, dt: float, lo: int = 0, hi: int | None = None) -> list:
+    """The inputs of the many-step kernels (fused, tiled) for flames ``lo`` to ``hi``, in their order.
+
+    The first, the step count, is 0: a recorded launch sets it per call (``set_param_at_index(0, n)``).
+    """
+    per_flame = [a[lo:hi] for a in (model.stiffness, model.rest_length, model.damping, model.inv_mass,
+                                    model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase)]
+    return [0, model.point_free, *per_flame, state.clock, wp.float64(dt)]
+
+
 def earliest_nonfinite_step(state, no_step: int, earliest: wp.array) -> int:
     """The earliest step at which any flame went non-finite, or ``no_step``; reads one number back.
 

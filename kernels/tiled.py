@@ -30,7 +30,7 @@ import functools
 
 import warp as wp
 
-from .integrate import launch_advance_clock, wind_is_on
+from .integrate import launch_advance_clock, plain_step_inputs, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 
 point_state = wp.types.vector(length=6, dtype=float)
@@ -200,9 +200,7 @@ class TiledStepper:
         self.block_dim = block_dim or default_block_dim(model.n_points, model.n_flames, model.device)
         self._launch = wp.launch_tiled(
             step_flames_tiled(*model.topology.grid), dim=[model.n_flames],
-            inputs=[0, model.point_free, model.stiffness, model.rest_length, model.damping,
-                    model.inv_mass, model.buoyancy, model.wind, model.wind_on, model.wind_off, model.phase,
-                    state.clock, wp.float64(dt)],
+            inputs=plain_step_inputs(model, state, dt),
             outputs=[state.x, state.v, state.first_nonfinite], block_dim=self.block_dim, device=model.device,
             record_cmd=True)
 
