@@ -210,10 +210,10 @@ class NonfiniteWatch:
 
     :meth:`enqueue` puts two device operations on the stream: :func:`earliest_nonfinite` lowers a
     running minimum (one int64 on the device) to every flame's first non-finite step, and that
-    minimum is copied into pinned host memory. Both can be captured in a CUDA graph. :meth:`record`
-    then marks the point on the stream, and :meth:`earliest` reads the value once the device has
-    passed it: at once if it has (or after waiting, with ``wait``), else ``None``. The running
-    minimum never rises, so a failure stays seen until :meth:`reset`.
+    minimum is copied into pinned host memory. Both can be captured in a CUDA graph. The host
+    reads that memory as it stands, without waiting (:meth:`failed`): a copy still on its way
+    reads as the value before it, and the running minimum never rises, so a failure stays seen
+    until :meth:`reset`; a caller that must know about every step up to now synchronises first.
 
     Args:
         first_nonfinite: The state's ``(n_flames,)`` int64 first non-finite step of each flame.
@@ -225,8 +225,7 @@ class NonfiniteWatch:
         device = first_nonfinite.device
         self._earliest = wp.full(1, no_step, dtype=wp.int64, device=device)
         self._host = wp.full(1, no_step, dtype=wp.int64, device="cpu", pinned=True)
-        self._event = wp.Event(device)
-        self._recorded = False
+        self._seen = self._host.numpy()  # a view of the memory the device copies into
 
     def enqueue(self) -> None:
         """Reduce and copy back, on the device's stream (capturable)."""
@@ -235,24 +234,12 @@ class NonfiniteWatch:
                   outputs=[self._earliest], device=device)
         wp.copy(self._host, self._earliest)
 
-    def record(self) -> None:
-        """Mark the stream after the last :meth:`enqueue` (or graph holding it)."""
-        wp.record_event(self._event)
-        self._recorded = True
-
-    def earliest(self, wait: bool = False) -> int | None:
-        """The earliest non-finite step as of the last :meth:`record`, ``no_step`` if none; ``None``
-        when the device has not got there yet and ``wait`` is off."""
-        if self._recorded:
-            if not wait and not self._event.is_complete:
-                return None
-            wp.synchronize_event(self._event)
-        return int(self._host.numpy()[0])
+    def failed(self) -> bool:
+        """Whether a failure has reached the host (every one enqueued, once the device is synchronised)."""
+        return self._seen[0] != self.no_step
 
     def reset(self) -> None:
         """Forget every failure seen (the state was reset)."""
-        if self._recorded:
-            wp.synchronize_event(self._event)
+        wp.synchronize_device(self._earliest.device)
         self._earliest.fill_(self.no_step)
-        self._host.numpy()[0] = self.no_step
-        self._recorded = False
+        self._seen[0] = self.no_step

@@ -13,13 +13,12 @@ def spring_force(xa: wp.vec3, xb: wp.vec3, va: wp.vec3, vb: wp.vec3, k: float, r
     """Force on endpoint a of a spring (a, b); endpoint b gets its negative.
 
     With d = x_b - x_a and n = d / |d|: (k (|d| - L0) + c ((v_b - v_a) . n)) n. A spring of zero
-    length has no direction and gives zero.
+    length has no direction and gives zero: n is d / max(|d|, 1e-30), so d = 0 gives n = 0 without a
+    branch (a spring from a point to itself is how the tiled variant skips a missing neighbour).
     """
     d = xb - xa
     length = wp.length(d)
-    if length == 0.0:
-        return wp.vec3(0.0)
-    n = d / length
+    n = d / wp.max(length, 1.0e-30)
     return (k * (length - rest) + c * wp.dot(vb - va, n)) * n
 
 

@@ -48,8 +48,13 @@ point_state = wp.types.vector(length=6, dtype=float)
 GATE_STEPS = 32
 """Steps whose wind gates the lanes compute together, one step per lane, ahead of stepping them."""
 
-SHARED_BYTES_PER_POINT = 2 * 24
-"""Shared memory per point: position and velocity, float32, double-buffered."""
+SHARED_BYTES_PER_POINT = 2 * 24 + 4
+"""Shared memory per point: position and velocity, float32, double-buffered, and its links (an int)."""
+
+
+@wp.func
+def pack_state(pos: wp.vec3, vel: wp.vec3) -> point_state:
+    return point_state(pos[0], pos[1], pos[2], vel[0], vel[1], vel[2])
 
 
 @wp.func
@@ -70,6 +75,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     stencil = [*offsets, *((-rows, -cols, family) for rows, cols, family in offsets)]
     n_springs = len(stencil)
     stencil_m = offsets_matrix(stencil)
+    free_bit = 1 << n_springs
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": True, "max_unroll": n_springs})
     def step_flames_tiled(
@@ -99,13 +105,25 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         lanes = wp.block_dim()
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
         gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
+        # every load of the flame issued before the one barrier (a register tile each, then one copy in)
+        xs = wp.tile_load(x, shape=(1, n_points), offset=(flame, 0), storage="register")
+        vs = wp.tile_load(v, shape=(1, n_points), offset=(flame, 0), storage="register")
+        wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
+        # per point, once a launch: bit e set when spring e's other end is on the grid, FREE when free
+        links = wp.tile_empty(shape=n_points, dtype=int, storage="shared")
         for first in range(0, n_points, lanes):
             p = first + lane
             ok = p < n_points
             q = wp.where(ok, p, 0)
-            xq = x[flame, q]
-            vq = v[flame, q]
-            wp.tile_scatter_masked(states, 0, q, point_state(xq[0], xq[1], xq[2], vq[0], vq[1], vq[2]), ok)
+            row = q // width
+            col = q - row * width
+            bits = wp.where(point_free[q] == 0.0, 0, free_bit)
+            for e in range(n_springs):
+                r = row + stencil_m[e, 0]
+                cc = col + stencil_m[e, 1]
+                if r >= 0 and r < height and cc >= 0 and cc < width:
+                    bits = bits | (1 << e)
+            wp.tile_scatter_masked(links, q, bits, ok)
         start = clock[0]
         h = float(dt)
         props = load_flame(flames, flame)
@@ -127,26 +145,23 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 me = wp.tile_extract(states, old, q)
                 pos = point_pos(me)
                 vel = point_vel(me)
-                if point_free[q] == 0.0:
+                bits = wp.tile_extract(links, q)
+                if (bits & free_bit) == 0:
                     vel = wp.vec3(0.0)
                 else:
-                    row = q // width
-                    col = q - row * width
                     force = wp.vec3(0.0)
-                    for e in range(n_springs):
-                        r = row + stencil_m[e, 0]
-                        cc = col + stencil_m[e, 1]
+                    for e in range(n_springs):  # a missing neighbour is the point itself: zero force
                         family = stencil_m[e, 2]
-                        if r >= 0 and r < height and cc >= 0 and cc < width:
-                            other = wp.tile_extract(states, old, r * width + cc)
-                            kf = family_value(props.k, family)
-                            lf = family_value(props.rest, family)
-                            force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
+                        linked = (bits & (1 << e)) != 0
+                        b = wp.where(linked, q + stencil_m[e, 0] * width + stencil_m[e, 1], q)
+                        other = wp.tile_extract(states, old, b)
+                        kf = family_value(props.k, family)
+                        lf = family_value(props.rest, family)
+                        force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
                     pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
                     if ok and not wp.isfinite(pos):
                         wp.atomic_min(first_nonfinite, flame, step)
-                wp.tile_scatter_masked(states, 1 - old, q, point_state(pos[0], pos[1], pos[2], vel[0], vel[1], vel[2]),
-                                       ok)
+                wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
         last = n_steps % 2
         for first in range(0, n_points, lanes):
             p = first + lane

@@ -148,8 +148,7 @@ class Simulator:
         self.frame = 0
         self._watch = NonfiniteWatch(self.state.first_nonfinite, State.NO_STEP) if self.device.is_cuda else None
         self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps, and its check
-        self._pinned: dict[str, wp.array] = {}  # CUDA: the host buffer each read-back goes through
-        self._world: wp.array | None = None  # CUDA: world positions, for positions()
+        self._readers: dict[str, tuple] = {}  # CUDA: each read-back's graph and pinned host buffer
         self._stepper = stepper(self.model, self.state, scene.sim_dt,
                                 before_frame=lambda k: self._place_colliders(self.frame + k))
         self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
@@ -209,8 +208,8 @@ class Simulator:
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
         frames = int(frames)
-        if self._watch is not None:
-            self._check_finite(wait=False)  # the last call's check, if the device is done with it
+        if self._watch is not None and self._watch.failed():  # an earlier call's check, come back by now
+            self._check_finite()
         per_frame = self.scene.substeps
         chunk = max(1, MAX_STEPS_PER_CALL // per_frame)  # whole frames, so before_frame counts frames right
         while frames:
@@ -219,7 +218,7 @@ class Simulator:
             self.frame += n
             frames -= n
         if self._watch is None:
-            self._check_finite(wait=True)
+            self._check_finite()
 
     def _advance(self, n_steps: int) -> None:
         """Run ``n_steps`` steps and, on CUDA, enqueue their non-finite check behind them.
@@ -241,7 +240,6 @@ class Simulator:
         else:
             self._stepper.step(n_steps)
             self._watch.enqueue()
-        self._watch.record()
 
     def copy(self, scene: Scene | None = None) -> Simulator:
         """A new simulator in this one's exact state, on the same device.
@@ -380,41 +378,54 @@ class Simulator:
             return self._read("x", self.state.x)
         if self.device.is_cpu:
             return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
-        if self._world is None:  # on CUDA the offsets are added on the device, where the copy back starts
-            self._world = wp.empty_like(self.state.x)
-        wp.launch(world_positions, dim=self._world.shape, inputs=[self.state.x, self.model.offsets_device],
-                  outputs=[self._world], device=self.device)
-        return self._read("world", self._world)
+        if "world" not in self._readers:  # on CUDA the offsets are added on the device, where the copy back starts
+            world = wp.empty_like(self.state.x)
+            self._readers["world"] = self._reader(world, lambda: wp.launch(
+                world_positions, dim=world.shape, inputs=[self.state.x, self.model.offsets_device],
+                outputs=[world], device=self.device))
+        return self._read("world", None)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
         return self._read("v", self.state.v)
 
-    def _read(self, name: str, array: wp.array) -> np.ndarray:
-        """A host copy of ``array``.
+    def _read(self, name: str, array: wp.array | None) -> np.ndarray:
+        """A host copy of ``array``, or of what the reader kept for ``name`` produces.
 
-        On CUDA it goes through a pinned buffer kept for ``name``, and, the device having caught up,
-        the deferred non-finite check is read too (raising :class:`SimulationError`).
+        On CUDA each read-back is one replay of a graph that copies into a pinned buffer kept for
+        ``name``; the device having caught up, the deferred non-finite check is read too (raising
+        :class:`SimulationError`).
         """
         if self.device.is_cpu:
             return _host_copy(array)
-        if name not in self._pinned:
-            self._pinned[name] = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
-        pinned = self._pinned[name]
-        wp.copy(pinned, array)
+        if name not in self._readers:
+            self._readers[name] = self._reader(array)
+        graph, host = self._readers[name]
+        wp.capture_launch(graph)
         wp.synchronize_device(self.device)
-        self._check_finite(wait=True)
-        return pinned.numpy().copy()
+        self._check_finite()
+        return host.copy()
 
-    def _check_finite(self, wait: bool) -> None:
+    def _reader(self, array: wp.array, before=None) -> tuple[wp.Graph, np.ndarray]:
+        """A graph that runs ``before`` (device work making ``array``, if any) and copies ``array`` into
+        pinned host memory, and a NumPy view of that memory."""
+        pinned = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+        with wp.ScopedCapture(device=self.device) as capture:
+            if before is not None:
+                before()
+            wp.copy(pinned, array)
+        return capture.graph, pinned.numpy()
+
+    def _check_finite(self) -> None:
         """Raise :class:`SimulationError` if a flame has gone non-finite.
 
-        On CUDA the check of each call runs on the device behind it, and one number comes back
-        without the host waiting for it: it is read at the next :meth:`step` (if the device is done
-        by then), or by a read-back (:meth:`positions`, :meth:`velocities`, :meth:`temperatures`),
-        which waits for the device anyway. On the CPU each :meth:`step` checks the state itself.
+        On CUDA the check of each call runs on the device behind it, and its one number comes back
+        without the host waiting for it: :meth:`step` looks at what has come back by then, a
+        read-back (:meth:`positions`, :meth:`velocities`, :meth:`temperatures`) after waiting for
+        the device, which it does anyway; only then are the flames' own steps read. On the CPU each
+        :meth:`step` checks the state itself.
         """
-        if self._watch is not None and self._watch.earliest(wait) in (None, State.NO_STEP):
+        if self._watch is not None and not self._watch.failed():
             return
         first = self.state.first_nonfinite.numpy()
         bad = np.flatnonzero(first != State.NO_STEP)

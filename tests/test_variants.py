@@ -139,13 +139,13 @@ def test_auto_picks_the_fastest_variant_that_covers_the_scene(device, caplog):
 
 
 def test_a_cloth_too_large_for_shared_memory_runs_the_fused_variant(caplog):
-    cloth = Cloth(width=40, height=40)  # 1,600 points: 76,800 bytes of shared memory, over the CPU's 48 KiB
+    cloth = Cloth(width=40, height=40)  # 1,600 points: 83,200 bytes of shared memory, over the CPU's 48 KiB
     scene = Scene.grid(2, cloth=cloth)
     with caplog.at_level(logging.INFO, logger="silkflame_warp"):
         sim = Simulator(scene, device="cpu", variant="tiled")
     assert sim.variant == "fused"
     assert any("does not fit" in r.getMessage() for r in caplog.records)
-    assert TiledStepper.fits(1000, sim.device) and not TiledStepper.fits(1024, sim.device)
+    assert TiledStepper.fits(942, sim.device) and not TiledStepper.fits(943, sim.device)
     reference = Simulator(scene, device="cpu", variant="reference")
     sim.step(20)
     reference.step(20)
