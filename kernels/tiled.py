@@ -1,14 +1,17 @@
 """A tiled step for the plain model: one thread block per flame, its points in shared memory.
 
-One block owns one flame and runs every step asked for in one launch. At the start each lane
-copies its points' positions and velocities from device memory into the block's shared memory;
-at the end it copies them back. In between nothing leaves the chip: per step each lane gathers
-the forces on its point from its grid neighbours (each spring is evaluated once from each end,
-so no two lanes write the same force and there are no atomics), integrates it, and writes the
-result into the other half of a double buffer, so that every lane reads the state of the step
-before. A barrier follows each write (``wp.tile_scatter_masked``). Device memory then sees each
-point's state read and written once per launch: 48 bytes per point, however many steps the
-launch runs.
+One block owns one flame and runs every step asked for in one launch. At the start the block
+loads its flame's positions and velocities from device memory, every load issued before the one
+barrier that follows (a register tile each, copied into shared memory at once), and works out
+each point's links once: which of its springs have another end on the grid, and whether the
+point is free. At the end it copies the state back. In between nothing leaves the chip: per step
+each lane gathers the forces on its point from its grid neighbours (each spring is evaluated once
+from each end, so no two lanes write the same force and there are no atomics), integrates it, and
+writes the result into the other half of a double buffer, so that every lane reads the state of
+the step before. A barrier follows each write (``wp.tile_scatter_masked``). A missing neighbour is
+taken to be the point itself, a spring of zero length and so zero force, so the loop over springs
+has no branch. Device memory then sees each point's state read and written once per launch:
+48 bytes per point, however many steps the launch runs.
 
 The arithmetic per spring and per point is the reference's (:func:`~.springs.spring_force`, the
 same integrator and wind gate), compiled with fast math (approximate division and square root),
@@ -22,10 +25,9 @@ cloth's grid (a tile's shape is fixed when it is compiled), and a block holds it
 The per-flame parameters arrive as one :class:`~.integrate.FlameInputs` struct of arrays (the
 model's own arrays, so the memory layout is what it was with one argument per array) and are read
 and applied through the same :func:`~.integrate.load_flame` and :func:`~.integrate.advance_point`
-as in the other variants, so every variant has the same integrator by construction. What the
-struct costs in registers or speed on CUDA, against one argument per array, is to be measured on a
-GPU (``python -m bench.tiled_blocks`` before and after); should it cost, the flat argument list,
-grouped as ``# Model:`` / ``# Data in:`` / ``# Data out:`` as here, is the way back.
+as in the other variants, so every variant has the same integrator by construction. Compiled for
+sm_90, the struct costs nothing against one argument per array: the same 56 registers, and no
+more instructions (bench/NOTES.md).
 
 On the CPU, Warp runs one lane per block, which then walks all of its flame's points, and a launch
 runs on one core, so this variant is slower there than the thread-per-flame one (:mod:`.fused`);

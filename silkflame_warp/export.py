@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,7 +17,8 @@ from .npz import NpzWriter
 from .params import ParamError
 from .simulator import Simulator
 
-__all__ = ["OUTPUT_SUFFIXES", "RunStats", "check_output", "open_writer", "simulate", "write_frame"]
+__all__ = ["OUTPUT_SUFFIXES", "FrameQueue", "RunStats", "check_output", "open_writer", "read_frame", "simulate",
+           "write_frame"]
 
 OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
 
@@ -66,18 +69,77 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
                      start_frame=sim.frame)
 
 
+def read_frame(sim: Simulator, velocities: bool = False) -> dict:
+    """``sim``'s current frame as the keyword arguments of a writer's ``write``: local positions, and
+    its velocities, temperatures and colliders where asked for or present (host copies, its own)."""
+    scene = sim.scene
+    return {"positions": sim.positions(local=True), "velocities": sim.velocities() if velocities else None,
+            "temperatures": sim.temperatures() if scene.heat else None,
+            "colliders": sim.collider_geometry() if scene.colliders else None}
+
+
 def write_frame(writer, sim: Simulator, velocities: bool = False) -> np.ndarray:
     """Write ``sim``'s current frame: positions, and its temperatures and colliders where it has them.
 
     Returns:
         The local positions written, ``(n_flames, n_points, 3)`` float32.
     """
-    scene = sim.scene
-    positions = sim.positions(local=True)
-    writer.write(positions, sim.velocities() if velocities else None,
-                 temperatures=sim.temperatures() if scene.heat else None,
-                 colliders=sim.collider_geometry() if scene.colliders else None)
-    return positions
+    frame = read_frame(sim, velocities)
+    writer.write(**frame)
+    return frame["positions"]
+
+
+class FrameQueue:
+    """Writes frames in a thread of its own, in order, while the caller simulates the next ones.
+
+    :meth:`put` hands a frame (:func:`read_frame`) over and returns at once while fewer than
+    ``depth`` frames wait; a write that failed is raised by the next :meth:`put` or by
+    :meth:`finish`, and no later frame is written. Authoring holds Python's global interpreter
+    lock for most of its time, while a Warp launch and the device's copies release it, so stepping
+    overlaps writing.
+
+    Args:
+        writer: Anything with ``write(**frame)``; only this queue's thread calls it until
+            :meth:`finish` or :meth:`stop` returns.
+        depth: The most frames waiting to be written.
+    """
+
+    def __init__(self, writer, depth: int = 2):
+        self._queue: queue.Queue = queue.Queue(depth)
+        self._error: BaseException | None = None
+        self._skip = False
+        self._writer = writer
+        self._thread = threading.Thread(target=self._run, name="silkflame-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (frame := self._queue.get()) is not None:
+            if self._error is None and not self._skip:
+                try:
+                    self._writer.write(**frame)
+                except BaseException as e:  # handed to the caller's thread
+                    self._error = e
+
+    def put(self, frame: dict) -> None:
+        """Queue ``frame`` for writing (waits while ``depth`` frames are waiting)."""
+        self._raise()
+        self._queue.put(frame)
+
+    def finish(self) -> None:
+        """Wait until every queued frame is written; raise the write's error if one failed."""
+        self._queue.put(None)
+        self._thread.join()
+        self._raise()
+
+    def stop(self) -> None:
+        """Drop the frames not yet written and wait for the one being written, if any."""
+        self._skip = True
+        self._queue.put(None)
+        self._thread.join()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
 
 
 @dataclass(frozen=True)
@@ -89,7 +151,8 @@ class RunStats:
         n_flames: Flames in the scene.
         device: Device the simulation ran on.
         sim_seconds: Wall time spent stepping, synchronised with the device.
-        output_seconds: Wall time spent copying frames back and writing them.
+        output_seconds: Wall time the loop spent on output: reading frames back, handing them to the
+            writing thread (waiting while it is behind), then waiting for it to finish and saving.
         path: The file written, or None.
     """
 
@@ -125,7 +188,8 @@ def simulate(
     """Step ``sim`` by ``frames`` frames, writing every frame to ``out`` if given.
 
     The file holds ``frames + 1`` frames: the current one, then one per step. It appears only
-    once the whole run has succeeded.
+    once the whole run has succeeded. Frames are written by a thread of their own (:class:`FrameQueue`)
+    while the next ones are simulated.
 
     Args:
         sim: The simulator, at any frame.
@@ -143,10 +207,11 @@ def simulate(
     writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set) if out is not None else None
     sim_seconds = output_seconds = 0.0
     chunk = 1 if writer else max(1, frames // 100)
+    frames_out = FrameQueue(writer) if writer else None
     try:
         if writer:
             start = time.perf_counter()
-            write_frame(writer, sim, velocities)
+            frames_out.put(read_frame(sim, velocities))
             output_seconds += time.perf_counter() - start
         done = 0
         while done < frames:
@@ -157,19 +222,21 @@ def simulate(
             sim_seconds += time.perf_counter() - start
             if writer:
                 start = time.perf_counter()
-                write_frame(writer, sim, velocities)
+                frames_out.put(read_frame(sim, velocities))
                 output_seconds += time.perf_counter() - start
             done += n
             if progress:
                 progress(done, frames)
         if writer:
             start = time.perf_counter()
+            frames_out.finish()
             path = writer.close()
             output_seconds += time.perf_counter() - start
         else:
             path = None
     except BaseException:
         if writer:
+            frames_out.stop()
             writer.abort()
         raise
     return RunStats(frames, sim.n_flames, sim.device.alias, sim_seconds, output_seconds, path)

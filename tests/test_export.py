@@ -62,6 +62,34 @@ def test_interrupted_run_leaves_nothing(tmp_path, suffix):
     assert [p.name for p in tmp_path.iterdir()] == [out.name]
 
 
+def test_a_write_failing_in_the_writing_thread_stops_the_run_and_leaves_nothing(tmp_path, monkeypatch):
+    """Frames are written by a thread of their own: its failure reaches the caller, and no frame
+    after the failed one is written."""
+    from silkflame_warp import OutputError
+    from silkflame_warp.usd import UsdWriter
+
+    out = tmp_path / "flames.usdc"
+    out.write_bytes(b"previous")
+    written, real = [], UsdWriter.write
+
+    def write(self, positions, *args, **kwargs):
+        if len(written) == 3:
+            raise OutputError("no space left on the device")
+        written.append(positions)
+        real(self, positions, *args, **kwargs)
+
+    monkeypatch.setattr(UsdWriter, "write", write)
+    sim = Simulator(Scene.grid(2), device="cpu")
+    with pytest.raises(OutputError, match="no space left"):
+        simulate(sim, 30, out=out)
+    assert len(written) == 3 and sim.frame < 30  # the loop stopped once the failure came back
+    assert out.read_bytes() == b"previous" and [p.name for p in tmp_path.iterdir()] == [out.name]
+    replay = Simulator(Scene.grid(2), device="cpu")
+    for frame, positions in enumerate(written):  # in order, each the frame it was read at
+        replay.step(frame - replay.frame)
+        np.testing.assert_array_equal(positions, replay.positions(local=True))
+
+
 def test_outputs_get_ordinary_permissions(tmp_path):
     import os
 

@@ -319,12 +319,12 @@ def test_sigterm_during_an_export_is_handled_like_sigint(tmp_path):
     script = textwrap.dedent(f"""
         import os, signal, sys
         import silkflame_warp.export as export
-        real = export.write_frame
-        def write_frame(writer, sim, velocities=False):
-            real(writer, sim, velocities)
+        real = export.read_frame
+        def read_frame(sim, velocities=False):
             if sim.frame == 5:
                 os.kill(os.getpid(), signal.SIGTERM)
-        export.write_frame = write_frame
+            return real(sim, velocities)
+        export.read_frame = read_frame
         from silkflame_warp.cli import main
         sys.exit(main(["run", "torch", "--frames", "50", "--out", {str(path)!r}]))
     """)
