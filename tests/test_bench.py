@@ -110,7 +110,18 @@ def test_tiled_block_sizes_study_runs_and_marks_the_default(tmp_path):
     assert json.loads((tmp_path / "out" / "tiled_blocks.json").read_text())["rows"] == json.loads(json.dumps(rows))
 
 
-@pytest.mark.parametrize("module", ["runner", "tiled_blocks", "render_fps"])
+def test_export_overlap_times_both_loops_and_writes_json(tmp_path):
+    from bench import export_overlap
+
+    doc = export_overlap.main(["--device", "cpu", "--flames", "2", "--frames", "3", "--runs", "2",
+                               "--out", str(tmp_path / "out")])
+    assert [r["case"] for r in doc["rows"]] == ["simulate", "one after another"] and doc["frames_written"] == 4
+    assert all(len(r["rates"]) == 2 and r["fps"]["min"] <= r["fps"]["median"] <= r["fps"]["max"] for r in doc["rows"])
+    assert doc["simulate_over_one_after_another"] == doc["rows"][0]["fps"]["median"] / doc["rows"][1]["fps"]["median"]
+    assert json.loads((tmp_path / "out" / "export_overlap_cpu.json").read_text())["rows"] == doc["rows"]
+
+
+@pytest.mark.parametrize("module", ["runner", "tiled_blocks", "render_fps", "export_overlap"])
 def test_bench_tools_refuse_an_unknown_device_in_one_line(tmp_path, module):
     tool = importlib.import_module(f"bench.{module}")
     with pytest.raises(SystemExit) as exit_info:
