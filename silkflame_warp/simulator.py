@@ -149,6 +149,7 @@ class Simulator:
         self._watch = NonfiniteWatch(self.state.first_nonfinite, State.NO_STEP) if self.device.is_cuda else None
         self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps, and its check
         self._readers: dict[str, tuple] = {}  # CUDA: each read-back's graph and pinned host buffer
+        self._world: wp.array | None = None  # CUDA: world positions, for positions()
         self._stepper = stepper(self.model, self.state, scene.sim_dt,
                                 before_frame=lambda k: self._place_colliders(self.frame + k))
         self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
@@ -378,43 +379,37 @@ class Simulator:
             return self._read("x", self.state.x)
         if self.device.is_cpu:
             return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
-        if "world" not in self._readers:  # on CUDA the offsets are added on the device, where the copy back starts
-            world = wp.empty_like(self.state.x)
-            self._readers["world"] = self._reader(world, lambda: wp.launch(
-                world_positions, dim=world.shape, inputs=[self.state.x, self.model.offsets_device],
-                outputs=[world], device=self.device))
-        return self._read("world", None)
+        if self._world is None:  # on CUDA the offsets are added on the device, where the copy back starts
+            self._world = wp.empty_like(self.state.x)
+        return self._read("world", self._world, before=lambda: wp.launch(
+            world_positions, dim=self._world.shape, inputs=[self.state.x, self.model.offsets_device],
+            outputs=[self._world], device=self.device))
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
         return self._read("v", self.state.v)
 
-    def _read(self, name: str, array: wp.array | None) -> np.ndarray:
-        """A host copy of ``array``, or of what the reader kept for ``name`` produces.
+    def _read(self, name: str, array: wp.array, before=None) -> np.ndarray:
+        """A host copy of ``array``, made by ``before`` (device work, if any) first.
 
-        On CUDA each read-back is one replay of a graph that copies into a pinned buffer kept for
-        ``name``; the device having caught up, the deferred non-finite check is read too (raising
-        :class:`SimulationError`).
+        On CUDA each read-back is one replay of a graph, captured at the first read of ``name``, of
+        ``before`` and a copy into a pinned buffer kept for ``name``; the device having caught up,
+        the deferred non-finite check is read too (raising :class:`SimulationError`).
         """
         if self.device.is_cpu:
             return _host_copy(array)
         if name not in self._readers:
-            self._readers[name] = self._reader(array)
-        graph, host = self._readers[name]
+            pinned = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+            with wp.ScopedCapture(device=self.device) as capture:
+                if before is not None:
+                    before()
+                wp.copy(pinned, array)
+            self._readers[name] = capture.graph, pinned, pinned.numpy()  # the graph copies into pinned: keep it
+        graph, _, host = self._readers[name]
         wp.capture_launch(graph)
         wp.synchronize_device(self.device)
         self._check_finite()
         return host.copy()
-
-    def _reader(self, array: wp.array, before=None) -> tuple[wp.Graph, np.ndarray]:
-        """A graph that runs ``before`` (device work making ``array``, if any) and copies ``array`` into
-        pinned host memory, and a NumPy view of that memory."""
-        pinned = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
-        with wp.ScopedCapture(device=self.device) as capture:
-            if before is not None:
-                before()
-            wp.copy(pinned, array)
-        return capture.graph, pinned.numpy()
 
     def _check_finite(self) -> None:
         """Raise :class:`SimulationError` if a flame has gone non-finite.
