@@ -45,7 +45,7 @@ import warp as wp
 import silkflame_warp as sf
 from silkflame_warp.usd import Look, UsdWriter
 
-from .runner import out_dir_or_exit
+from .runner import check_counts, out_dir_or_exit
 
 wp.config.log_level = wp.LOG_WARNING
 
@@ -131,9 +131,7 @@ def main(argv=None) -> None:
     parser.add_argument("--runs", type=int, default=3, help="timed runs per case, after one warm-up")
     parser.add_argument("--out", default="bench_out", help="folder for export_fps.json (default bench_out)")
     args = parser.parse_args(argv)
-    for flag, value in (("--flames", args.flames), ("--frames", args.frames), ("--runs", args.runs)):
-        if value < 1:
-            parser.error(f"{flag} {value}: must be >= 1")
+    check_counts(parser, flames=args.flames, frames=args.frames, runs=args.runs)
     out = out_dir_or_exit(args.out, "python -m bench.export_fps") / "export_fps.json"
 
     sim, positions, velocities = simulate(args.flames, args.frames)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,7 +31,7 @@ import warp as wp
 import silkflame_warp as sf
 from silkflame_warp.export import open_writer, simulate, write_frame
 
-from .runner import device_name, out_dir_or_exit, summary, versions
+from .runner import check_counts, device_name, device_or_exit, out_dir_or_exit, summary, versions
 
 PROG = "python -m bench.export_overlap"
 
@@ -60,14 +59,9 @@ def main(argv=None) -> dict:
     parser.add_argument("--runs", type=int, default=5, help="timed runs per case, after one warm-up each")
     parser.add_argument("--out", default="bench_out", help="folder for export_overlap_<device>.json")
     args = parser.parse_args(argv)
-    for flag, value in (("--flames", args.flames), ("--frames", args.frames), ("--runs", args.runs)):
-        if value < 1:
-            parser.error(f"{flag} {value}: must be >= 1")
+    check_counts(parser, flames=args.flames, frames=args.frames, runs=args.runs)
     wp.config.log_level = wp.LOG_WARNING
-    try:
-        device = sf.resolve_device(args.device)
-    except sf.ParamError as e:
-        sys.exit(f"{PROG}: {e}")
+    device = device_or_exit(args.device, PROG)
     out = out_dir_or_exit(args.out, PROG)
     params = sf.FlameParams(phase=np.linspace(0.0, 6.0, args.flames, endpoint=False))
     scene = sf.Scene.grid(args.flames, params, separation=12.0, name="grid")

@@ -669,6 +669,13 @@ def plot(doc: dict, path: Path) -> str | None:
 # ---------------------------------------------------------------- command-line helpers shared by the bench tools
 
 
+def check_counts(parser: argparse.ArgumentParser, **counts: int) -> None:
+    """Refuse, through ``parser.error``, any of the options ``--NAME`` given as ``NAME=value`` below 1."""
+    for name, value in counts.items():
+        if value < 1:
+            parser.error(f"--{name} {value}: must be >= 1")
+
+
 def device_or_exit(name: str | None, prog: str) -> wp.context.Device:
     """The Warp device ``name``, or exit with one line naming the tool and what is allowed."""
     try:

@@ -453,11 +453,11 @@ for _kernel in (resolve_blended, resolve_colour):
 _EMPTY: dict = {}
 
 
-def _empty_vec4(device, dtype=wp.vec4) -> wp.array:
-    """A (1, 1) placeholder of ``dtype`` for an unused input, one per device."""
-    key = (str(device), dtype)
+def _empty_vec4(device) -> wp.array:
+    """A (1, 1) vec4 placeholder for an unused input, one per device."""
+    key = str(device)
     if key not in _EMPTY:
-        _EMPTY[key] = wp.zeros((1, 1), dtype=dtype, device=device)
+        _EMPTY[key] = wp.zeros((1, 1), dtype=wp.vec4, device=device)
     return _EMPTY[key]
 
 

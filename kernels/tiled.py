@@ -40,7 +40,7 @@ import functools
 
 import warp as wp
 
-from .integrate import FlameInputs, advance_point, flame_inputs, load_flame, wind_is_on
+from .integrate import FlameInputs, advance_point, load_flame, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -231,6 +231,6 @@ class TiledStepper(RecordedStepper):
         self.block_dim = block_dim or default_block_dim(model.n_points, model.n_flames, model.device)
         self._use([wp.launch_tiled(
             self.step_kernel(model.topology), dim=[model.n_flames],
-            inputs=[0, model.point_free, flame_inputs(model), state.clock, wp.float64(dt)],
+            inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
             outputs=[state.x, state.v, state.first_nonfinite], block_dim=self.block_dim, device=model.device,
             record_cmd=True)])

@@ -14,7 +14,7 @@ import warp as wp
 
 from ._io import USD_SUFFIXES, check_writable
 from .npz import NpzWriter
-from .params import ParamError
+from .params import ParamError, check_int
 from .simulator import Simulator
 
 __all__ = ["OUTPUT_SUFFIXES", "FrameQueue", "RunStats", "check_output", "open_writer", "read_frame", "simulate",
@@ -202,8 +202,7 @@ def simulate(
         names: For USD output, the flame prims' names (:func:`open_writer`).
         clip_set: For USD output, the value-clip set's name (:func:`open_writer`).
     """
-    if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
-        raise ParamError(f"frames = {frames!r}: must be an integer >= 1")
+    frames = check_int("frames", frames, 1)
     writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set) if out is not None else None
     sim_seconds = output_seconds = 0.0
     chunk = 1 if writer else max(1, frames // 100)

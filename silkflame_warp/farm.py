@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_path
-from .params import ParamError
+from .params import ParamError, check_int
 from .scene import Scene
 from .simulator import VARIANTS, SimulationError
 
@@ -310,13 +310,15 @@ def shard_key(part: Scene, start: int, stop: int, **settings: Any) -> str:
     return h.hexdigest()
 
 
-def check_int(name: str, value: Any, lower: int, upper: int | None = None) -> int:
-    """``value`` as an int, or a :class:`ParamError` naming ``name`` unless ``lower <= value (<= upper)``."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lower \
-            or (upper is not None and value > upper):
-        allowed = f"{lower}..{upper}" if upper is not None else f">= {lower}"
-        raise ParamError(f"{name} = {value!r}: must be an integer {allowed}")
-    return int(value)
+def check_cluster_options(variant: str, max_retries: Any, workers: Any) -> int:
+    """Check the options every farm job takes (a variant name, retries >= 0, workers >= 1 or None);
+    returns ``max_retries`` as an int."""
+    if variant not in ("auto", *VARIANTS):
+        raise ParamError(f"variant = {variant!r}: must be one of {', '.join(('auto', *VARIANTS))}")
+    max_retries = check_int("max_retries", max_retries, 0)
+    if workers is not None:
+        check_int("workers", workers, 1)
+    return max_retries
 
 
 def run(
@@ -371,11 +373,7 @@ def run(
         raise ParamError(f"output {out}: format {suffix or '(no suffix)'!r} cannot be farmed; use one of: "
                          f"{', '.join(FARM_SUFFIXES)}")
     frames = scene.frames if frames is None else check_int("frames", frames, 1)
-    if variant not in ("auto", *VARIANTS):
-        raise ParamError(f"variant = {variant!r}: must be one of {', '.join(('auto', *VARIANTS))}")
-    max_retries = check_int("max_retries", max_retries, 0)
-    if workers is not None:
-        check_int("workers", workers, 1)
+    max_retries = check_cluster_options(variant, max_retries, workers)
     if shards is not None:
         shards = check_int("shards", shards, 1, scene.n_flames)
     shard_dir = out.parent / f"{out.name}.shards"

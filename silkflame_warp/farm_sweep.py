@@ -56,9 +56,9 @@ from typing import Any
 import numpy as np
 
 from ._io import atomic_path
-from .params import ParamError
+from .params import ParamError, check_int
 from .scene import Scene, read_toml, scene_key
-from .simulator import VARIANTS, SimulationError
+from .simulator import SimulationError
 
 __all__ = ["SWEEP_FORMATS", "Variant", "plan_sweep", "run_variant", "sweep", "sweep_file", "write_contact_sheet"]
 
@@ -201,8 +201,7 @@ def plan_sweep(base_scene: str | os.PathLike, axes: dict[str, list] | None = Non
     seen: dict[str, str] = {}
     fixed = []
     if frames is not None:
-        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
-            raise ParamError(f"frames = {frames!r}: must be an integer >= 1")
+        frames = check_int("frames", frames, 1)
         seen["frames"] = "frames"
         fixed.append(("frames", "frames", frames))
     grid: dict[str, tuple[str, list]] = {}
@@ -219,8 +218,7 @@ def plan_sweep(base_scene: str | os.PathLike, axes: dict[str, list] | None = Non
         count, seed = table.pop("count", None), table.pop("seed", 0)
         if isinstance(count, bool) or not isinstance(count, int) or count < 1:
             raise ParamError(f"random.count = {count!r}: must be an integer >= 1, the number of draws")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ParamError(f"random.seed = {seed!r}: must be an integer >= 0")
+        seed = check_int("random.seed", seed, 0)
         if not table:
             raise ParamError("random: give at least one field to draw, e.g. phase = { min = 0.0, max = 6.0 }")
         targets = {key: _field(key, "random", seen) for key in table}
@@ -328,7 +326,7 @@ def sweep(
     from .farm import (
         FarmError,
         _remove,
-        check_int,
+        check_cluster_options,
         cluster,
         progress_channel,
         remove_leftovers,
@@ -344,11 +342,7 @@ def sweep(
     if not (isinstance(size, (tuple, list)) and len(size) == 2
             and all(isinstance(v, int) and not isinstance(v, bool) and 16 <= v <= 4096 for v in size)):
         raise ParamError(f"size = {size!r}: must be (width, height), each 16..4096 pixels")
-    if variant not in ("auto", *VARIANTS):
-        raise ParamError(f"variant = {variant!r}: must be one of {', '.join(('auto', *VARIANTS))}")
-    max_retries = check_int("max_retries", max_retries, 0)
-    if workers is not None:
-        check_int("workers", workers, 1)
+    max_retries = check_cluster_options(variant, max_retries, workers)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ParamError(f"--out {out}: is a file; a sweep writes a folder")

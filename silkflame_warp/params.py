@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COLLIDER_TYPES", "MAX_CLOTH_POINTS", "Cloth", "Collider", "FlameParams", "ParamError"]
+__all__ = ["COLLIDER_TYPES", "MAX_CLOTH_POINTS", "Cloth", "Collider", "FlameParams", "ParamError", "check_int"]
 
 
 MAX_CLOTH_POINTS = 2**22
@@ -37,6 +37,15 @@ class ParamError(ValueError):
 
     The message names the field, the offending value and what is allowed.
     """
+
+
+def check_int(name: str, value: Any, lower: int, upper: int | None = None) -> int:
+    """``value`` as an int, or a :class:`ParamError` naming ``name`` unless ``lower <= value (<= upper)``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lower \
+            or (upper is not None and value > upper):
+        allowed = f"{lower}..{upper}" if upper is not None else f">= {lower}"
+        raise ParamError(f"{name} = {value!r}: must be an integer {allowed}")
+    return int(value)
 
 
 @dataclass(frozen=True)

@@ -209,8 +209,8 @@ class Simulator:
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
         frames = int(frames)
-        if self._watch is not None and self._watch.failed():  # an earlier call's check, come back by now
-            self._check_finite()
+        if self._watch is not None:
+            self._check_finite()  # earlier calls' checks, as far as they have come back
         per_frame = self.scene.substeps
         chunk = max(1, MAX_STEPS_PER_CALL // per_frame)  # whole frames, so before_frame counts frames right
         while frames:
@@ -271,9 +271,8 @@ class Simulator:
         other._collider_now = tuple(np.concatenate([mine[:k], theirs[k:]])
                                     for mine, theirs in zip(self._collider_now, other._collider_now))
         other._collider_moving = self._collider_moving or len(scene.colliders) > k
-        for name in ("collider_a", "collider_b", "collider_radius", "collider_va", "collider_vb"):
-            if k:
-                wp.copy(getattr(other.model, name), getattr(self.model, name), count=k)
+        for name in ("collider_a", "collider_b", "collider_radius", "collider_va", "collider_vb") if k else ():
+            wp.copy(getattr(other.model, name), getattr(self.model, name), count=k)
         return other
 
     def reset(self) -> None:
@@ -381,9 +380,12 @@ class Simulator:
             return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
         if self._world is None:  # on CUDA the offsets are added on the device, where the copy back starts
             self._world = wp.empty_like(self.state.x)
-        return self._read("world", self._world, before=lambda: wp.launch(
-            world_positions, dim=self._world.shape, inputs=[self.state.x, self.model.offsets_device],
-            outputs=[self._world], device=self.device))
+        return self._read("world", self._world, before=self._add_offsets)
+
+    def _add_offsets(self) -> None:
+        """``_world = x + offsets`` on the device (captured in the world read-back's graph)."""
+        wp.launch(world_positions, dim=self._world.shape, inputs=[self.state.x, self.model.offsets_device],
+                  outputs=[self._world], device=self.device)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
