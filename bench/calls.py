@@ -23,7 +23,6 @@ import datetime
 import json
 import sys
 import time
-from pathlib import Path
 
 import warp as wp
 
@@ -31,11 +30,12 @@ import silkflame_warp as sf
 from silkflame_warp.simulator import VARIANTS
 
 from . import newton_peer
-from .runner import device_name, seed_scene, summary, versions
+from .runner import check_counts, device_name, device_or_exit, out_dir_or_exit, seed_scene, summary, versions
 
 FRAMES_PER_CALL = (1, 10, 100)
 LOOP = "loop"  # the step(1); positions() case
 IMPLS = (*VARIANTS, "auto", "newton")
+PROG = "python -m bench.calls"
 
 
 def _rate(action, sync, seconds: float, runs: int) -> dict:
@@ -104,7 +104,7 @@ def table(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> dict:
-    parser = argparse.ArgumentParser(prog="python -m bench.calls", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--device", default=None, help="cpu or cuda:N (default: CUDA if present, else cpu)")
     parser.add_argument("--flames", type=int, nargs="+", default=[1, 144, 1024, 10240])
     parser.add_argument("--runs", type=int, default=5)
@@ -112,11 +112,10 @@ def main(argv=None) -> dict:
     parser.add_argument("--no-newton", action="store_true", help="leave Newton out")
     parser.add_argument("--out", default="bench_out", help="folder for calls_<device>.json")
     args = parser.parse_args(argv)
+    check_counts(parser, flames=min(args.flames), runs=args.runs)
     wp.config.log_level = wp.LOG_WARNING
-    try:
-        device = sf.resolve_device(args.device)
-    except sf.ParamError as e:
-        sys.exit(f"bench.calls: {e}")
+    device = device_or_exit(args.device, PROG)
+    out = out_dir_or_exit(args.out, PROG)
     impls = [i for i in IMPLS if not (i == "newton" and (args.no_newton or not newton_peer.available()[0]))]
     rows = []
     for n_flames in args.flames:
@@ -127,8 +126,6 @@ def main(argv=None) -> dict:
            "command": "python -m bench.calls " + " ".join(argv if argv is not None else sys.argv[1:]),
            "device": {"alias": device.alias, "name": device_name(device)}, "versions": versions(),
            "runs": args.runs, "seconds": args.seconds, "results": rows}
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     path = out / f"calls_{device.alias.replace(':', '')}.json"
     path.write_text(json.dumps(doc, indent=1))
     print(f"{device_name(device)} ({device.alias}), calls/s (median of {args.runs} runs); loop = step(1) + "

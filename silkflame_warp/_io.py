@@ -155,12 +155,17 @@ def _remove_if_dead(path: Path) -> None:
     try:
         if not _lock(fd, wait=False):
             return
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path, ignore_errors=True)
-        else:
-            path.unlink(missing_ok=True)
+        remove_path(path)
     finally:
         os.close(fd)
+
+
+def remove_path(path: Path) -> None:
+    """Remove a file or folder (a link itself, not what it points to), whatever is in it."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 def _staging_entries(directory: Path, prefix: str, suffix: str) -> Iterator[tuple[Path, str]]:

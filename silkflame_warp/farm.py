@@ -45,7 +45,6 @@ import hashlib
 import json
 import logging
 import os
-import shutil
 import time
 import uuid
 import zipfile
@@ -56,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_path
+from ._io import atomic_path, remove_path
 from .params import ParamError, check_int
 from .scene import Scene
 from .simulator import VARIANTS, SimulationError
@@ -466,7 +465,7 @@ def remove_leftovers(folder: Path, prefix: str) -> None:
     staging folders (``.<prefix>...``). Call it only when no task is writing there."""
     for entry in folder.iterdir():
         if entry.name.startswith("." + prefix):
-            _remove(entry)
+            remove_path(entry)
 
 
 def _remove_superseded(shard_dir: Path, plan: list[Shard]) -> None:
@@ -477,14 +476,7 @@ def _remove_superseded(shard_dir: Path, plan: list[Shard]) -> None:
     for entry in shard_dir.iterdir():
         if entry.name.startswith("shard_") and not any(entry.name == n or entry.name.startswith(n + ".")
                                                        for n in keep):
-            _remove(entry)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path, ignore_errors=True)
-    else:
-        path.unlink(missing_ok=True)
+            remove_path(entry)
 
 
 # ----------------------------------------------------------------------------------- composing

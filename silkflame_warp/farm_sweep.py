@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_path
+from ._io import atomic_path, remove_path
 from .params import ParamError, check_int
 from .scene import Scene, read_toml, scene_key
 from .simulator import SimulationError
@@ -325,7 +325,6 @@ def sweep(
     """
     from .farm import (
         FarmError,
-        _remove,
         check_cluster_options,
         cluster,
         progress_channel,
@@ -377,7 +376,7 @@ def sweep(
     current = {f"{v.id}{suffix}" for v in variants for suffix in (fmt, ".png", f"{fmt}.assets")}
     for entry in folder.iterdir():  # what an earlier, different sweep into this folder left
         if entry.name[:1] == "v" and entry.name[1:5].isdigit() and entry.name not in current:
-            _remove(entry)
+            remove_path(entry)
     index = {"scene": str(base_scene), "frames": frames, "axes": _plain(axes or {}), "random": _plain(random),
              "format": fmt, "variants": records}
     with atomic_path(out / "index.json") as tmp:

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from ._io import atomic_path
+from ._io import atomic_path, check_writable
 from .model import Model
 from .params import FlameParams, ParamError
 from .png import read_png, write_png
@@ -214,6 +214,7 @@ def bake_flipbook(
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise ParamError(f"output {out}: a flipbook atlas is a .png file")
+    check_writable(out)
     if preview is not None:
         preview = check_image_path(preview)
         if preview.suffix.lower() == ".png":
@@ -844,12 +845,12 @@ def _write(book: Flipbook, out: Path, preview: Path | None) -> None:
     """Each file written aside and renamed into place (:func:`~silkflame_warp._io.atomic_path`), the
     atlas last: a failure before it leaves the previous atlas where it was."""
     try:
+        if preview is not None:  # first: the one file whose encoding can still refuse the frames
+            frames, fps = _preview_frames(book)
+            write_images(preview, frames, fps=fps)  # itself written aside and renamed
         if book.motion is not None:
             with atomic_path(motion_path(out)) as tmp:
                 write_png(tmp, book.motion)
-        if preview is not None:
-            frames, fps = _preview_frames(book)
-            write_images(preview, frames, fps=fps)  # itself written aside and renamed
         with atomic_path(sidecar_path(out)) as tmp:
             tmp.write_text(json.dumps(book.info, indent=2) + "\n", encoding="utf-8")
         with atomic_path(out) as tmp:
