@@ -39,11 +39,15 @@ PROG = "python -m bench.export_overlap"
 def one_after_another(sim: sf.Simulator, frames: int, path: Path) -> None:
     """The export loop without overlap: every frame stepped, read back and written in turn."""
     writer = open_writer(path, sim, frames + 1)
-    write_frame(writer, sim)
-    for _ in range(frames):
-        sim.step(1)
-        wp.synchronize_device(sim.device)
+    try:
         write_frame(writer, sim)
+        for _ in range(frames):
+            sim.step(1)
+            wp.synchronize_device(sim.device)
+            write_frame(writer, sim)
+    except BaseException:
+        writer.abort()
+        raise
     writer.close()
 
 
