@@ -29,7 +29,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .integrate import FlameInputs, advance_point, flame_inputs, load_flame, wind_is_on
+from .integrate import FlameInputs, advance_point, flame_inputs, load_flame, record_nonfinite, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -56,6 +56,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         x: wp.array2d(dtype=wp.vec3),
         v: wp.array2d(dtype=wp.vec3),
         first_nonfinite: wp.array(dtype=wp.int64),
+        failed: wp.array(dtype=wp.int32),
     ):
         """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
 
@@ -66,8 +67,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         point takes :func:`~.integrate.advance_point` (v <- v + dt (f + buoyancy + wind) / m,
         x <- x + dt v), with the wind gated by :func:`~.integrate.wind_is_on`, and pinned points
         keep their position with zero velocity. A free point whose new position is not finite
-        records the step in
-        ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it by
+        records the step
+        (:func:`~.integrate.record_nonfinite`). The clock is only read: the caller advances it by
         ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
         flame = wp.tid()
@@ -104,7 +105,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                     else:
                         pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
                         if not wp.isfinite(pos):
-                            wp.atomic_min(first_nonfinite, flame, step)
+                            record_nonfinite(first_nonfinite, flame, step, failed)
                         vf[p] = vel
                         xf[p] = pos
 
@@ -112,7 +113,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
 
 
 def _outputs(state, lo, hi) -> list:
-    return [a[lo:hi] for a in (state.f, state.x, state.v, state.first_nonfinite)]
+    return [*(a[lo:hi] for a in (state.f, state.x, state.v, state.first_nonfinite)), state.failed]
 
 
 class FusedStepper(RecordedStepper):

@@ -90,6 +90,18 @@ def advance_point(pos: wp.vec3, vel: wp.vec3, force: wp.vec3, lift: float, windy
     return pos + vel * h, vel
 
 
+@wp.func
+def record_nonfinite(first_nonfinite: wp.array(dtype=wp.int64), flame: int, step: wp.int64,
+                     failed: wp.array(dtype=wp.int32)):
+    """Record that a point of flame ``flame`` went non-finite in step ``step``: every variant's one place.
+
+    ``first_nonfinite[flame]`` takes the earliest such step (atomic minimum) and ``failed[0]``
+    becomes 1, the one number the host watches (:attr:`~silkflame_warp.model.State.failed`).
+    """
+    wp.atomic_min(first_nonfinite, flame, step)
+    failed[0] = 1
+
+
 @wp.kernel
 def integrate_points(
     # Model:
@@ -107,12 +119,13 @@ def integrate_points(
     x: wp.array2d(dtype=wp.vec3),
     v: wp.array2d(dtype=wp.vec3),
     first_nonfinite: wp.array(dtype=wp.int64),
+    failed: wp.array(dtype=wp.int32),
 ):
     """Add buoyancy and wind to the spring forces and advance one step of semi-implicit Euler.
 
     One thread per (flame, point), with :func:`advance_point`. Pinned points
     (``point_free == 0``) keep their position and zero velocity. A point whose new position is
-    not finite records the step in ``first_nonfinite[flame]`` (atomic minimum).
+    not finite records the step (:func:`record_nonfinite`).
 
     With ``heated`` nonzero (the heat model), a point's buoyancy is
     ``buoyancy * (1 + heat_gain * T / heat_base)``, T its temperature: hotter points rise faster.
@@ -132,7 +145,7 @@ def integrate_points(
     windy = wind_is_on(step, dt, me.phase, me.on, me.off)
     pos, vel = advance_point(x[flame, p], v[flame, p], f[flame, p], lift, windy, me.push, h * me.inv_mass, h)
     if not wp.isfinite(pos):
-        wp.atomic_min(first_nonfinite, flame, step)
+        record_nonfinite(first_nonfinite, flame, step, failed)
     v[flame, p] = vel
     x[flame, p] = pos
 
@@ -156,18 +169,6 @@ def advance_clock(n_steps: int, clock: wp.array(dtype=wp.int64)):
     clock[0] = clock[0] + wp.int64(n_steps)
 
 
-@wp.kernel
-def earliest_nonfinite(first_nonfinite: wp.array(dtype=wp.int64), no_step: wp.int64,
-                       earliest: wp.array(dtype=wp.int64)):
-    """Lower ``earliest[0]`` to the earliest step recorded in ``first_nonfinite`` (one thread per flame).
-
-    Flames that recorded none hold ``no_step`` and are skipped, so only a failure touches ``earliest``.
-    """
-    step = first_nonfinite[wp.tid()]
-    if step != no_step:
-        wp.atomic_min(earliest, 0, step)
-
-
 def launch_integrate_points(model, state, dt: float) -> None:
     """Integrate every point of every flame over one step of ``dt`` seconds."""
     wp.launch(
@@ -175,7 +176,7 @@ def launch_integrate_points(model, state, dt: float) -> None:
         dim=(model.n_flames, model.n_points),
         inputs=[model.point_free, model.flames, int(model.scene.heat), model.heat_gain, model.heat_base, state.f,
                 state.temperature, state.clock, wp.float64(dt)],
-        outputs=[state.x, state.v, state.first_nonfinite],
+        outputs=[state.x, state.v, state.first_nonfinite, state.failed],
         device=model.device,
     )
 
@@ -203,43 +204,3 @@ def world_positions(x: wp.array2d(dtype=wp.vec3), offsets: wp.array(dtype=wp.vec
     o = offsets[flame]
     world[flame, point] = wp.vec3(wp.float32(wp.float64(p[0]) + o[0]), wp.float32(wp.float64(p[1]) + o[1]),
                                   wp.float32(wp.float64(p[2]) + o[2]))
-
-
-class NonfiniteWatch:
-    """Watches a CUDA state for non-finite flames without making the host wait for the device.
-
-    :meth:`enqueue` puts two device operations on the stream: :func:`earliest_nonfinite` lowers a
-    running minimum (one int64 on the device) to every flame's first non-finite step, and that
-    minimum is copied into pinned host memory. Both can be captured in a CUDA graph. The host
-    reads that memory as it stands, without waiting (:meth:`failed`): a copy still on its way
-    reads as the value before it, and the running minimum never rises, so a failure stays seen
-    until :meth:`reset`; a caller that must know about every step up to now synchronises first.
-
-    Args:
-        first_nonfinite: The state's ``(n_flames,)`` int64 first non-finite step of each flame.
-        no_step: The value that means "all is well".
-    """
-
-    def __init__(self, first_nonfinite: wp.array, no_step: int):
-        self.first_nonfinite, self.no_step = first_nonfinite, no_step
-        device = first_nonfinite.device
-        self._earliest = wp.full(1, no_step, dtype=wp.int64, device=device)
-        self._host = wp.full(1, no_step, dtype=wp.int64, device="cpu", pinned=True)
-        self._seen = self._host.numpy()  # a view of the memory the device copies into
-
-    def enqueue(self) -> None:
-        """Reduce and copy back, on the device's stream (capturable)."""
-        device = self._earliest.device
-        wp.launch(earliest_nonfinite, dim=len(self.first_nonfinite), inputs=[self.first_nonfinite, self.no_step],
-                  outputs=[self._earliest], device=device)
-        wp.copy(self._host, self._earliest)
-
-    def failed(self) -> bool:
-        """Whether a failure has reached the host (every one enqueued, once the device is synchronised)."""
-        return self._seen[0] != self.no_step
-
-    def reset(self) -> None:
-        """Forget every failure seen (the state was reset)."""
-        wp.synchronize_device(self._earliest.device)
-        self._earliest.fill_(self.no_step)
-        self._seen[0] = self.no_step

@@ -40,7 +40,7 @@ import functools
 
 import warp as wp
 
-from .integrate import FlameInputs, advance_point, load_flame, wind_is_on
+from .integrate import FlameInputs, advance_point, load_flame, record_nonfinite, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -92,6 +92,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         x: wp.array2d(dtype=wp.vec3),
         v: wp.array2d(dtype=wp.vec3),
         first_nonfinite: wp.array(dtype=wp.int64),
+        failed: wp.array(dtype=wp.int32),
     ):
         """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
 
@@ -99,8 +100,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         point takes the sum of :func:`~.springs.spring_force` over its springs (the grid
         offsets of :func:`~silkflame_warp.topology.spring_offsets`, both ways) plus buoyancy and
         the gated wind, then v <- v + dt f / m, x <- x + dt v; pinned points keep their position
-        with zero velocity. A free point whose new position is not finite records the step in
-        ``first_nonfinite[flame]`` (minimum). The clock is only read: the caller advances it by
+        with zero velocity. A free point whose new position is not finite records the step
+        (:func:`~.integrate.record_nonfinite`). The clock is only read: the caller advances it by
         ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
         flame, lane = wp.tid()
@@ -162,7 +163,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                         force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
                     pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
                     if ok and not wp.isfinite(pos):
-                        wp.atomic_min(first_nonfinite, flame, step)
+                        record_nonfinite(first_nonfinite, flame, step, failed)
                 wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
         last = n_steps % 2
         for first in range(0, n_points, lanes):
@@ -232,5 +233,5 @@ class TiledStepper(RecordedStepper):
         self._use([wp.launch_tiled(
             self.step_kernel(model.topology), dim=[model.n_flames],
             inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
-            outputs=[state.x, state.v, state.first_nonfinite], block_dim=self.block_dim, device=model.device,
+            outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim, device=model.device,
             record_cmd=True)])

@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+import warp as wp
+
 from .params import ParamError
 
-__all__ = ["available_bytes", "check_host_memory", "check_memory", "simulator_bytes"]
+__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes"]
 
 DEVICE_BYTES_PER_POINT = 24
 """State per point on the device: position and velocity (2 x 12 bytes); a variant that uses a force
@@ -86,3 +89,21 @@ def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat
         check_host_memory(on_host, what)
     else:
         check_host_memory(on_device + on_host, what)
+
+
+def host_visible(shape, dtype, device) -> tuple[wp.array, wp.array]:
+    """A zeroed array that kernels on ``device`` write and the host reads in place, with no copy.
+
+    Returns ``(array, host)``: ``array`` for kernel launches on ``device``, ``host`` a CPU array of
+    the same memory (``host.numpy()`` views it). On CUDA that is pinned host memory, which the
+    device addresses directly (unified addressing): a kernel's stores reach the host as it runs,
+    so no copy is needed to see them, and a synchronisation makes sure every store has landed.
+    Only kernels write ``array`` on CUDA (not ``wp.copy``, which may copy into ``host`` instead);
+    the host writes ``host`` once the device is idle. On the CPU both are one ordinary array.
+    """
+    host = wp.zeros(shape, dtype=dtype, device="cpu", pinned=device.is_cuda)
+    if device.is_cpu:
+        return host, host
+    array = wp.array(ptr=host.ptr, shape=host.shape, dtype=dtype, device=device,
+                     deleter=lambda ptr, size, keep=host: None)  # the view keeps the host memory alive
+    return array, host

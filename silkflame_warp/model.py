@@ -15,6 +15,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import flame_inputs, launch_set_rest_pose
+from .memory import host_visible
 from .params import FlameParams
 from .scene import Scene
 from .topology import Topology
@@ -38,6 +39,11 @@ class State:
         clock: ``(1,)`` int64 number of steps taken since the last reset.
         first_nonfinite: ``(n_flames,)`` int64 first step at which a flame's position was not finite;
             ``NO_STEP`` while all is well.
+        failed: ``(1,)`` int32, set to 1 by the kernel that records a first non-finite step, so
+            that one number tells whether ``first_nonfinite`` needs reading. On CUDA it is in pinned
+            host memory the device writes directly (:func:`~silkflame_warp.memory.host_visible`).
+        failed_host: The host's view of ``failed``: read it without a copy; write it only while
+            the device is idle.
     """
 
     NO_STEP = np.iinfo(np.int64).max
@@ -48,6 +54,8 @@ class State:
     temperature: wp.array
     clock: wp.array
     first_nonfinite: wp.array
+    failed: wp.array
+    failed_host: np.ndarray
 
     def assign(self, other: State) -> None:
         """Copy every field of ``other`` (a state of a model of the same flames) into this one, in place.
@@ -59,7 +67,9 @@ class State:
             ValueError: A field of ``other`` has another shape (another batch or cloth, or the
                 heat model on in one and off in the other).
         """
-        pairs = {f.name: (getattr(self, f.name), getattr(other, f.name)) for f in dataclasses.fields(self)}
+        flags = ("failed", "failed_host")  # host-visible: copied by the host, below
+        pairs = {f.name: (getattr(self, f.name), getattr(other, f.name)) for f in dataclasses.fields(self)
+                 if f.name not in flags}
         if 0 in (len(self.f), len(other.f)):
             del pairs["f"]
         for name, (mine, theirs) in pairs.items():  # all checked before anything is written
@@ -67,6 +77,8 @@ class State:
                 raise ValueError(f"State.assign: {name} has shape {theirs.shape}, this state's {mine.shape}")
         for mine, theirs in pairs.values():
             wp.copy(mine, theirs)
+        wp.synchronize_device(self.x.device)
+        self.failed_host[:] = other.failed_host
 
 
 class Model:
@@ -184,6 +196,7 @@ class Model:
                 passes False: 12 bytes a point less).
         """
         n, p = self.n_flames, self.n_points
+        failed, failed_host = host_visible(1, wp.int32, self.device)
         with wp.ScopedDevice(self.device):
             s = State(  # reset_state fills every array
                 x=wp.empty((n, p), dtype=wp.vec3),
@@ -192,6 +205,8 @@ class Model:
                 temperature=wp.empty((n if self.scene.heat else 0, p), dtype=float),
                 clock=wp.empty(1, dtype=wp.int64),
                 first_nonfinite=wp.empty(self.n_flames, dtype=wp.int64),
+                failed=failed,
+                failed_host=failed_host.numpy(),
             )
         self.reset_state(s)
         return s
@@ -207,3 +222,5 @@ class Model:
             state.temperature.assign(t)
         state.clock.zero_()
         state.first_nonfinite.fill_(State.NO_STEP)
+        wp.synchronize_device(self.device)  # nothing still running may set the flag after it is cleared
+        state.failed_host[0] = 0

@@ -10,8 +10,8 @@ import re
 import numpy as np
 import warp as wp
 
-from .kernels import STEPPERS, NonfiniteWatch, world_positions
-from .memory import check_memory
+from .kernels import STEPPERS, world_positions
+from .memory import check_memory, host_visible
 from .model import Model, State
 from .params import Collider, FlameParams, ParamError
 from .scene import Scene
@@ -146,10 +146,8 @@ class Simulator:
         self.model = Model(scene, self.device)
         self.state: State = self.model.state(forces=stepper.uses_forces)
         self.frame = 0
-        self._watch = NonfiniteWatch(self.state.first_nonfinite, State.NO_STEP) if self.device.is_cuda else None
-        self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps, and its check
-        self._readers: dict[str, tuple] = {}  # CUDA: each read-back's graph and pinned host buffer
-        self._world: wp.array | None = None  # CUDA: world positions, for positions()
+        self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
+        self._readers: dict[str, tuple] = {}  # CUDA: each read-back's graph and its host buffer
         self._stepper = stepper(self.model, self.state, scene.sim_dt,
                                 before_frame=lambda k: self._place_colliders(self.frame + k))
         self._collider_base = [tuple(np.array(e) for e in c.ends) + (float(c.radius),) for c in scene.colliders]
@@ -199,9 +197,10 @@ class Simulator:
         The fused and tiled variants advance them all in one launch (fused on the CPU: one per core),
         or in launches of at most :data:`MAX_STEPS_PER_CALL` steps each for counts beyond that. On
         CUDA the call returns without waiting for the device: a call of the fused or tiled variant
-        is one replay of a graph captured for its step count, and its check for non-finite
-        positions is read back behind it, so a failure is raised by the next :meth:`step`,
-        :meth:`positions` or :meth:`velocities`; on the CPU, by this call.
+        is one replay of a graph captured for its step count, and a flame that goes non-finite sets
+        a flag in host memory as the device gets there, so the failure is raised by a later
+        :meth:`step` or by the next :meth:`positions` or :meth:`velocities`; on the CPU, by this
+        call.
 
         Raises:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
@@ -209,8 +208,8 @@ class Simulator:
         if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
             raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
         frames = int(frames)
-        if self._watch is not None:
-            self._check_finite()  # earlier calls' checks, as far as they have come back
+        if self.device.is_cuda:
+            self._check_finite()  # earlier calls' failures, as far as the device has got
         per_frame = self.scene.substeps
         chunk = max(1, MAX_STEPS_PER_CALL // per_frame)  # whole frames, so before_frame counts frames right
         while frames:
@@ -218,29 +217,24 @@ class Simulator:
             self._advance(n * per_frame)
             self.frame += n
             frames -= n
-        if self._watch is None:
+        if self.device.is_cpu:
             self._check_finite()
 
     def _advance(self, n_steps: int) -> None:
-        """Run ``n_steps`` steps and, on CUDA, enqueue their non-finite check behind them.
+        """Run ``n_steps`` steps.
 
-        A capturable stepper's call and its check are captured once per step count (for up to
+        On CUDA a capturable stepper's call is captured once per step count (for up to
         :data:`GRAPHS_KEPT` counts) and replayed, so a call costs one graph launch.
         """
-        if self._watch is None:
-            self._stepper.step(n_steps)
-            return
         graph = self._graphs.get(n_steps)
-        if graph is None and self._stepper.capturable and len(self._graphs) < GRAPHS_KEPT:
+        if graph is None and self.device.is_cuda and self._stepper.capturable and len(self._graphs) < GRAPHS_KEPT:
             with wp.ScopedCapture(device=self.device) as capture:
                 self._stepper.step(n_steps)
-                self._watch.enqueue()
             graph = self._graphs[n_steps] = capture.graph
         if graph is not None:
             wp.capture_launch(graph)
         else:
             self._stepper.step(n_steps)
-            self._watch.enqueue()
 
     def copy(self, scene: Scene | None = None) -> Simulator:
         """A new simulator in this one's exact state, on the same device.
@@ -278,8 +272,6 @@ class Simulator:
     def reset(self) -> None:
         """Return every flame to its rest pose and the clock to zero. Parameters are kept."""
         self.model.reset_state(self.state)
-        if self._watch is not None:
-            self._watch.reset()
         self.frame = 0
         self._reset_colliders()
 
@@ -378,51 +370,53 @@ class Simulator:
             return self._read("x", self.state.x)
         if self.device.is_cpu:
             return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
-        if self._world is None:  # on CUDA the offsets are added on the device, where the copy back starts
-            self._world = wp.empty_like(self.state.x)
-        return self._read("world", self._world, before=self._add_offsets)
+        return self._read("world", self.state.x, fill=self._add_offsets)  # on CUDA, added on the device
 
-    def _add_offsets(self) -> None:
-        """``_world = x + offsets`` on the device (captured in the world read-back's graph)."""
-        wp.launch(world_positions, dim=self._world.shape, inputs=[self.state.x, self.model.offsets_device],
-                  outputs=[self._world], device=self.device)
+    def _add_offsets(self, world: wp.array) -> None:
+        """``world = x + offsets``, on the device."""
+        wp.launch(world_positions, dim=world.shape, inputs=[self.state.x, self.model.offsets_device],
+                  outputs=[world], device=self.device)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
         return self._read("v", self.state.v)
 
-    def _read(self, name: str, array: wp.array, before=None) -> np.ndarray:
-        """A host copy of ``array``, made by ``before`` (device work, if any) first.
+    def _read(self, name: str, array: wp.array, fill=None) -> np.ndarray:
+        """A host copy of ``array``, or of what ``fill(out)`` writes into an array ``out`` of its shape.
 
-        On CUDA each read-back is one replay of a graph, captured at the first read of ``name``, of
-        ``before`` and a copy into a pinned buffer kept for ``name``; the device having caught up,
-        the deferred non-finite check is read too (raising :class:`SimulationError`).
+        On CUDA each read-back is one replay of a graph, captured at the first read of ``name``: of
+        a copy of ``array`` into pinned host memory kept for ``name``, or of ``fill``'s kernels
+        writing straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy).
+        The device having caught up, every earlier non-finite failure is raised here
+        (:class:`SimulationError`).
         """
         if self.device.is_cpu:
             return _host_copy(array)
         if name not in self._readers:
-            pinned = wp.empty(array.shape, dtype=array.dtype, device="cpu", pinned=True)
+            out, host = host_visible(array.shape, array.dtype, self.device)
             with wp.ScopedCapture(device=self.device) as capture:
-                if before is not None:
-                    before()
-                wp.copy(pinned, array)
-            self._readers[name] = capture.graph, pinned, pinned.numpy()  # the graph copies into pinned: keep it
-        graph, _, host = self._readers[name]
+                if fill is None:
+                    wp.copy(host, array)
+                else:
+                    fill(out)
+            self._readers[name] = capture.graph, host.numpy()  # the view keeps the memory the graph writes
+        graph, view = self._readers[name]
         wp.capture_launch(graph)
         wp.synchronize_device(self.device)
         self._check_finite()
-        return host.copy()
+        return view.copy()
 
     def _check_finite(self) -> None:
         """Raise :class:`SimulationError` if a flame has gone non-finite.
 
-        On CUDA the check of each call runs on the device behind it, and its one number comes back
-        without the host waiting for it: :meth:`step` looks at what has come back by then, a
-        read-back (:meth:`positions`, :meth:`velocities`, :meth:`temperatures`) after waiting for
-        the device, which it does anyway; only then are the flames' own steps read. On the CPU each
-        :meth:`step` checks the state itself.
+        The kernel that records a failure also sets the state's one host-visible flag
+        (:attr:`~silkflame_warp.model.State.failed`), so the host looks at one number without a
+        copy or a wait: on CUDA :meth:`step` sees what the device has reached by then, a read-back
+        (:meth:`positions`, :meth:`velocities`, :meth:`temperatures`) everything, having waited
+        for the device anyway. Only a raised flag has the flames' own steps read (after the device
+        has finished, so the earliest failure is named).
         """
-        if self._watch is not None and not self._watch.failed():
+        if not self.state.failed_host[0]:
             return
         first = self.state.first_nonfinite.numpy()
         bad = np.flatnonzero(first != State.NO_STEP)

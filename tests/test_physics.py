@@ -230,6 +230,25 @@ def test_nonfinite_positions_name_flame_and_frame(device, variant):
         sim.positions()
 
 
+@ALL_VARIANTS
+def test_a_failure_is_carried_by_copy_and_cleared_by_reset(device, variant):
+    from silkflame_warp import SimulationError
+
+    sim = Simulator(Scene.grid(3), device=device, variant=variant)
+    x = sim.positions(local=True)
+    x[1, 40] = np.inf
+    sim.state.x.assign(x)
+    with pytest.raises(SimulationError, match=r"flame 1 .*frame 1\b"):
+        sim.step(1)
+        sim.positions()
+    twin = sim.copy()
+    with pytest.raises(SimulationError, match=r"flame 1 .*frame 1\b"):
+        twin.step(1)  # on CUDA the copied flag is seen before stepping, on the CPU after
+    sim.reset()
+    sim.step(3)
+    assert np.isfinite(sim.positions()).all() and sim.frame == 3
+
+
 def test_cuda_graph_replays_the_same_frames():
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
