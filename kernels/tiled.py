@@ -1,8 +1,7 @@
-"""A tiled step for the plain model: one thread block per flame (or per few), its points in shared memory.
+"""A tiled step for the plain model: one thread block per flame, its points in shared memory.
 
-One block owns one flame, or a few consecutive ones (``flames_per_block``: a 100-point flame fills
-only 100 of a 128-lane block's lanes, four fill 400 of 416), and runs every step asked for in one
-launch. At the start the block loads its flames' positions and velocities from device memory, every load issued before the one
+One block owns one flame and runs every step asked for in one launch. At the start the block
+loads its flame's positions and velocities from device memory, every load issued before the one
 barrier that follows (a register tile each, copied into shared memory at once), and works out
 each point's links once: which of its springs have another end on the grid, and whether the
 point is free. At the end it copies the state back. In between nothing leaves the chip: per step
@@ -20,9 +19,8 @@ and each point sums its springs in neighbour order rather than spring order, so 
 with the reference path to rounding, not bit for bit.
 
 Only the plain model is covered: no colliders, no heat model. The kernel is specialised to the
-cloth's grid and flames per block (a tile's shape is fixed when it is compiled), and a block
-holds a flame in :data:`SHARED_BYTES_PER_POINT` bytes a point (:func:`shared_bytes`);
-:meth:`TiledStepper.fits` says whether a cloth fits.
+cloth's grid (a tile's shape is fixed when it is compiled), and a block holds its flame in
+:data:`SHARED_BYTES_PER_POINT` bytes a point; :meth:`TiledStepper.fits` says whether a cloth fits.
 
 The per-flame parameters arrive as one :class:`~.integrate.FlameInputs` struct of arrays (the
 model's own arrays, so the memory layout is what it was with one argument per array) and are read
@@ -31,7 +29,7 @@ as in the other variants, so every variant has the same integrator by constructi
 sm_90, the struct costs nothing against one argument per array: the same 56 registers, and no
 more instructions (bench/NOTES.md).
 
-On the CPU, Warp runs one lane per block, which then walks all of its flames' points, and a launch
+On the CPU, Warp runs one lane per block, which then walks all of its flame's points, and a launch
 runs on one core, so this variant is slower there than the thread-per-flame one (:mod:`.fused`);
 it is built for CUDA.
 """
@@ -82,16 +80,10 @@ def point_vel(s: point_state) -> wp.vec3:
 
 @functools.cache
 def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...],
-                      flames_per_block: int = 1, lanes_walk_flames: bool = False) -> wp.Kernel:
+                      flames_per_block: int = 1) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`), each block stepping
-    ``flames_per_block`` consecutive flames; compiled once per grid and flames per block.
-
-    With several flames a block, every lane's points are of one flame, whose parameters it keeps
-    in registers, unless ``lanes_walk_flames``: then a lane may walk the points of several (as on
-    the CPU, where a block has one lane), and loads another flame's parameters where its points
-    cross into it. Compiled for sm_90 that reload costs 8 registers a lane, so CUDA launches,
-    which have a lane a point, leave it out."""
+    ``flames_per_block`` consecutive flames; compiled once per grid and flames per block."""
     n_points = width * height
     group = flames_per_block
     n_group = group * n_points
@@ -155,7 +147,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 if r >= 0 and r < height and cc >= 0 and cc < width:
                     bits = bits | (1 << e)
             wp.tile_scatter_masked(links, q, bits, ok)
-        # the flame of each lane's points (the first of them where lanes walk several), loaded once
+        # the first flame of each lane's points, loaded once (on CUDA all of a lane's points are of it)
         mine = 0
         if wp.static(group > 1):
             mine = wp.min(lane // n_points, group - 1)
@@ -182,8 +174,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     f = wp.where(ok, q // n_points, mine)
                 p = wp.where(ok, q - f * n_points, 0)
                 props = my_props
-                if wp.static(lanes_walk_flames):
-                    if f != mine:
+                if wp.static(group > 1):
+                    if f != mine:  # only where one lane walks several flames (the CPU)
                         props = load_flame(flames, wp.min(first_flame + f, n_flames - 1))
                 flame = first_flame + f
                 old = (i % 2) * group + f
@@ -298,8 +290,7 @@ class TiledStepper(RecordedStepper):
             raise ValueError(f"block_dim = {self.block_dim}: a block of {group} flames needs a lane a point, "
                              f"at least {group * n}")
         self._use([wp.launch_tiled(
-            step_flames_tiled(*model.topology.grid, group, group > 1 and model.device.is_cpu),
-            dim=[-(-model.n_flames // group)],
+            step_flames_tiled(*model.topology.grid, group), dim=[-(-model.n_flames // group)],
             inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
             outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim, device=model.device,
             record_cmd=True)])
