@@ -1,11 +1,10 @@
-"""Frames/s of the tiled step for several block sizes, flames per block and frames per call, beside the default.
+"""Frames/s of the tiled step for several block sizes and frames per call, beside the default choice.
 
 Workload: the seed workload (:func:`bench.runner.seed_scene`) at each ``--flames`` count. Each row
 times :meth:`silkflame_warp.kernels.TiledStepper.step` alone (its launch and the clock's; no
 non-finite check), ``--runs`` timed runs of ``--calls`` calls after a warm-up, each run between
 device synchronisations. The default block size (:func:`~silkflame_warp.kernels.tiled.default_block_dim`)
-is marked. Blocks of several flames (``--flames-per-block``) run at their default block size, a
-lane a point; ``--block-dims`` sizes blocks of one flame. The per-frame roofline fraction (48 B per point and frame over the measured copy
+is marked. The per-frame roofline fraction (48 B per point and frame over the measured copy
 bandwidth) is given for one frame per call only: with more, the state stays on chip in between.
 
 Size guard, as in ``python -m bench``: a flame count whose state would not fit in 70% of the free
@@ -13,8 +12,7 @@ device memory, or whose frame is predicted (from the previous count's fastest ro
 flame ratio) to take longer than ``--max-frame-s``, is skipped and listed under ``skipped``. Each
 row is announced before it is measured.
 
-    python -m bench.tiled_blocks --device cuda:0 [--flames 144 1048576] [--block-dims 32 64 128]
-        [--flames-per-block 1 2 4 5 8] [--out DIR]
+    python -m bench.tiled_blocks --device cuda:0 [--flames 144 1048576] [--block-dims 32 64 128] [--out DIR]
 """
 
 from __future__ import annotations
@@ -28,7 +26,7 @@ import warp as wp
 
 import silkflame_warp as sf
 from silkflame_warp.kernels import TiledStepper
-from silkflame_warp.kernels.tiled import MAX_LANES, default_block_dim
+from silkflame_warp.kernels.tiled import default_block_dim
 
 from .runner import (
     MIN_BYTES_PER_POINT,
@@ -46,11 +44,10 @@ wp.config.log_level = wp.LOG_WARNING
 PROG = "python -m bench.tiled_blocks"
 
 
-def measure(sim: sf.Simulator, block_dim: int, group: int, frames_per_call: int, calls: int, runs: int) -> dict:
-    """One row: frames/s of the tiled step at ``block_dim`` lanes and ``group`` flames a block,
-    ``frames_per_call`` frames a call."""
+def measure(sim: sf.Simulator, block_dim: int, frames_per_call: int, calls: int, runs: int) -> dict:
+    """One row: frames/s of the tiled step at ``block_dim`` lanes, ``frames_per_call`` frames a call."""
     sim.reset()
-    stepper = TiledStepper(sim.model, sim.state, sim.scene.sim_dt, block_dim=block_dim, flames_per_block=group)
+    stepper = TiledStepper(sim.model, sim.state, sim.scene.sim_dt, block_dim=block_dim)
     steps = frames_per_call * sim.scene.substeps
     stepper.step(steps)  # warm-up
     rates = []
@@ -61,7 +58,7 @@ def measure(sim: sf.Simulator, block_dim: int, group: int, frames_per_call: int,
             stepper.step(steps)
         wp.synchronize_device(sim.device)
         rates.append(calls * frames_per_call / (time.perf_counter() - start))
-    return {"block_dim": block_dim, "flames_per_block": group, "frames_per_call": frames_per_call, "calls": calls,
+    return {"block_dim": block_dim, "frames_per_call": frames_per_call, "calls": calls,
             "fps": {"median": statistics.median(rates), "min": min(rates), "max": max(rates)}, "rates": rates}
 
 
@@ -83,7 +80,6 @@ def main(argv=None) -> dict:
     parser.add_argument("--device", default=None, help="cpu or cuda:N (default: CUDA if present)")
     parser.add_argument("--flames", type=int, nargs="+", default=[144, 1 << 20])
     parser.add_argument("--block-dims", type=int, nargs="+", default=[32, 64, 128])
-    parser.add_argument("--flames-per-block", type=int, nargs="+", default=[1, 2, 4, 5, 8])
     parser.add_argument("--frames-per-call", type=int, nargs="+", default=[1, 10])
     parser.add_argument("--seconds", type=float, default=0.3, help="about how long each timed run lasts")
     parser.add_argument("--runs", type=int, default=5)
@@ -92,7 +88,6 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", default="bench_out", help="folder for tiled_blocks.json (default bench_out)")
     args = parser.parse_args(argv)
     for flag, values in (("--flames", args.flames), ("--block-dims", args.block_dims),
-                         ("--flames-per-block", args.flames_per_block),
                          ("--frames-per-call", args.frames_per_call), ("--runs", [args.runs])):
         if min(values) < 1:
             parser.error(f"{flag}: every value must be >= 1")
@@ -109,25 +104,21 @@ def main(argv=None) -> dict:
             continue
         print(f"{n:>9} flames  building ...", flush=True)
         sim = sf.Simulator(seed_scene(n), device=device, variant="tiled")
-        points = sim.model.n_points
-        chosen = (default_block_dim(points, n, device), 1)
-        configs = sorted({*((b, 1) for b in args.block_dims), chosen,
-                          *((default_block_dim(points, n, device, g), g) for g in args.flames_per_block
-                            if g > 1 and g * points <= MAX_LANES and TiledStepper.fits(points, device, g))})
+        chosen = default_block_dim(sim.model.n_points, n, device)
         best = 0.0
         for per_call in args.frames_per_call:
-            for block_dim, group in configs:
-                probe = measure(sim, block_dim, group, per_call, 2, 1)
+            for block_dim in sorted(set(args.block_dims) | {chosen}):
+                probe = measure(sim, block_dim, per_call, 2, 1)
                 calls = max(2, round(args.seconds * probe["fps"]["median"] / per_call))
-                row = {"flames": n, **measure(sim, block_dim, group, per_call, calls, args.runs),
-                       "default": (block_dim, group) == chosen}
+                row = {"flames": n, **measure(sim, block_dim, per_call, calls, args.runs),
+                       "default": block_dim == chosen}
                 best = max(best, row["fps"]["median"])
                 if per_call == 1:
                     moved = MIN_BYTES_PER_POINT * n * sim.model.n_points * row["fps"]["median"]
                     row["roofline_fraction"] = moved / bandwidth
                 rows.append(row)
                 roof = f"  {row['roofline_fraction']:.3f} of roofline" if "roofline_fraction" in row else ""
-                print(f"{n:>9} flames  block_dim {block_dim:>4} x{group}{' (default)' if row['default'] else '':10}  "
+                print(f"{n:>9} flames  block_dim {block_dim:>4}{' (default)' if row['default'] else '':10}  "
                       f"{per_call:>4} frames/call  {row['fps']['median']:>14,.1f} frames/s{roof}", flush=True)
         last = (n, best)
         del sim

@@ -51,16 +51,7 @@ GATE_STEPS = 32
 """Steps whose wind gates the lanes compute together, one step per lane, ahead of stepping them."""
 
 SHARED_BYTES_PER_POINT = 2 * 24 + 4
-"""Shared memory per point of a one-flame block: position and velocity, float32, double-buffered (48
-bytes for each flame of a block), and its links (an int, shared by the block's flames)."""
-MAX_LANES = 1024
-"""The most lanes (threads) a CUDA block may have."""
-
-
-def shared_bytes(n_points: int, flames_per_block: int = 1) -> int:
-    """Shared memory a block of ``flames_per_block`` flames of ``n_points`` points needs."""
-    per_flame = n_points * (SHARED_BYTES_PER_POINT - 4) + 4 * GATE_STEPS
-    return flames_per_block * per_flame + 4 * n_points
+"""Shared memory per point: position and velocity, float32, double-buffered, and its links (an int)."""
 
 
 @wp.func
@@ -79,16 +70,10 @@ def point_vel(s: point_state) -> wp.vec3:
 
 
 @functools.cache
-def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...],
-                      flames_per_block: int = 1) -> wp.Kernel:
+def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...]) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
-    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`), each block stepping
-    ``flames_per_block`` consecutive flames; compiled once per grid and flames per block."""
+    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`); compiled once per grid."""
     n_points = width * height
-    group = flames_per_block
-    n_group = group * n_points
-    n_rows = 2 * group
-    n_gates = group * GATE_STEPS
     stencil = [*offsets, *((-rows, -cols, family) for rows, cols, family in offsets)]
     n_springs = len(stencil)
     stencil_m = offsets_matrix(stencil)
@@ -109,28 +94,23 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         first_nonfinite: wp.array(dtype=wp.int64),
         failed: wp.array(dtype=wp.int32),
     ):
-        """Advance ``group`` flames by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
+        """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
 
-        Block ``b`` steps flames b group ... b group + group - 1 (those that exist); lane ``l``
-        of ``B`` handles the block's points l, l + B, ... (flame by flame, in order). Per step a
-        free point takes the sum of :func:`~.springs.spring_force` over its springs (the grid
+        One block per flame; lane ``l`` of ``B`` handles points l, l + B, ... Per step a free
+        point takes the sum of :func:`~.springs.spring_force` over its springs (the grid
         offsets of :func:`~silkflame_warp.topology.spring_offsets`, both ways) plus buoyancy and
         the gated wind, then v <- v + dt f / m, x <- x + dt v; pinned points keep their position
         with zero velocity. A free point whose new position is not finite records the step
         (:func:`~.integrate.record_nonfinite`). The clock is only read: the caller advances it by
         ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
-        block, lane = wp.tid()
+        flame, lane = wp.tid()
         lanes = wp.block_dim()
-        n_flames = x.shape[0]
-        first_flame = block * group
-        # rows 0..group-1: the group's flames before a step, rows group..2 group-1 after it (then swapped)
-        states = wp.tile_empty(shape=(n_rows, n_points), dtype=point_state, storage="shared")
-        gates = wp.tile_empty(shape=(group, GATE_STEPS), dtype=int, storage="shared")
-        # every load of the group issued before the one barrier (a register tile each, then one copy in);
-        # rows past the last flame read as zeros and are never stored
-        xs = wp.tile_load(x, shape=(group, n_points), offset=(first_flame, 0), storage="register")
-        vs = wp.tile_load(v, shape=(group, n_points), offset=(first_flame, 0), storage="register")
+        states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
+        gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
+        # every load of the flame issued before the one barrier (a register tile each, then one copy in)
+        xs = wp.tile_load(x, shape=(1, n_points), offset=(flame, 0), storage="register")
+        vs = wp.tile_load(v, shape=(1, n_points), offset=(flame, 0), storage="register")
         wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
         # per point, once a launch: bit e set when spring e's other end is on the grid, FREE when free
         links = wp.tile_empty(shape=n_points, dtype=int, storage="shared")
@@ -147,43 +127,28 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 if r >= 0 and r < height and cc >= 0 and cc < width:
                     bits = bits | (1 << e)
             wp.tile_scatter_masked(links, q, bits, ok)
-        # the first flame of each lane's points, loaded once (on CUDA all of a lane's points are of it)
-        mine = 0
-        if wp.static(group > 1):
-            mine = wp.min(lane // n_points, group - 1)
-        my_props = load_flame(flames, wp.min(first_flame + mine, n_flames - 1))
         start = clock[0]
         h = float(dt)
+        props = load_flame(flames, flame)
+        gain = h * props.inv_mass
         for i in range(n_steps):
             step = start + wp.int64(i)
-            if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates of each flame, a step per lane
-                for ahead in range(0, n_gates, lanes):
+            if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
+                for ahead in range(0, GATE_STEPS, lanes):
                     j = ahead + lane
-                    ok = j < n_gates
-                    k = wp.where(ok, j, 0)
-                    f = k // GATE_STEPS
-                    g = k - f * GATE_STEPS
-                    of = load_flame(flames, wp.min(first_flame + f, n_flames - 1))
-                    gate = wind_is_on(step + wp.int64(g), dt, of.phase, of.on, of.off)
-                    wp.tile_scatter_masked(gates, f, g, wp.where(gate, 1, 0), ok)
-            for first in range(0, n_group, lanes):
-                q = first + lane
-                ok = q < n_group
-                f = 0
-                if wp.static(group > 1):
-                    f = wp.where(ok, q // n_points, mine)
-                p = wp.where(ok, q - f * n_points, 0)
-                props = my_props
-                if wp.static(group > 1):
-                    if f != mine:  # only where one lane walks several flames (the CPU)
-                        props = load_flame(flames, wp.min(first_flame + f, n_flames - 1))
-                flame = first_flame + f
-                old = (i % 2) * group + f
-                windy = wp.tile_extract(gates, f, i % GATE_STEPS) != 0
-                me = wp.tile_extract(states, old, p)
+                    ok = j < GATE_STEPS
+                    gate = wind_is_on(step + wp.int64(j), dt, props.phase, props.on, props.off)
+                    wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
+            windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
+            old = i % 2
+            for first in range(0, n_points, lanes):
+                p = first + lane
+                ok = p < n_points
+                q = wp.where(ok, p, 0)
+                me = wp.tile_extract(states, old, q)
                 pos = point_pos(me)
                 vel = point_vel(me)
-                bits = wp.tile_extract(links, p)
+                bits = wp.tile_extract(links, q)
                 if (bits & free_bit) == 0:
                     vel = wp.vec3(0.0)
                 else:
@@ -191,47 +156,39 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     for e in range(n_springs):  # a missing neighbour is the point itself: zero force
                         family = stencil_m[e, 2]
                         linked = (bits & (1 << e)) != 0
-                        b = wp.where(linked, p + stencil_m[e, 0] * width + stencil_m[e, 1], p)
+                        b = wp.where(linked, q + stencil_m[e, 0] * width + stencil_m[e, 1], q)
                         other = wp.tile_extract(states, old, b)
                         kf = family_value(props.k, family)
                         lf = family_value(props.rest, family)
                         force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
-                    pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push,
-                                             h * props.inv_mass, h)
-                    if ok and flame < n_flames and not wp.isfinite(pos):
+                    pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
+                    if ok and not wp.isfinite(pos):
                         record_nonfinite(first_nonfinite, flame, step, failed)
-                wp.tile_scatter_masked(states, (1 - i % 2) * group + f, p, pack_state(pos, vel), ok)
-        last = (n_steps % 2) * group
-        for first in range(0, n_group, lanes):
-            q = first + lane
-            f = q // n_points
-            p = q - f * n_points
-            if q < n_group and first_flame + f < n_flames:
-                s = wp.tile_extract(states, last + f, p)
-                x[first_flame + f, p] = point_pos(s)
-                v[first_flame + f, p] = point_vel(s)
+                wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
+        last = n_steps % 2
+        for first in range(0, n_points, lanes):
+            p = first + lane
+            if p < n_points:
+                s = wp.tile_extract(states, last, p)
+                x[flame, p] = point_pos(s)
+                v[flame, p] = point_vel(s)
 
     return step_flames_tiled
 
 
-def default_block_dim(n_points: int, n_flames: int, device, flames_per_block: int = 1) -> int:
-    """Lanes per block. A block of several flames: one per point (rounded up to whole warps of 32). A
-    block of one flame: while the flames leave multiprocessors idle, one per point (at most 256) to
-    finish each step soonest; once they fill every multiprocessor's 32 block slots, one warp, whose
-    barriers cost least."""
-    whole_warps = -(-flames_per_block * n_points // 32) * 32
-    if flames_per_block > 1:
-        return whole_warps
+def default_block_dim(n_points: int, n_flames: int, device) -> int:
+    """Lanes per block: while the flames leave multiprocessors idle, one per point (rounded up to whole
+    warps of 32, at most 256) to finish each step soonest; once they fill every multiprocessor's 32
+    block slots, one warp, whose barriers cost least."""
     if device.is_cuda and n_flames >= 32 * device.sm_count:
         return 32
-    return min(256, whole_warps)
+    return min(256, -(-n_points // 32) * 32)
 
 
 class TiledStepper(RecordedStepper):
     """The tiled variant: steps a model's flames with :func:`step_flames_tiled`, then advances the clock.
 
-    Every call is one launch of one block per flame, or per ``flames_per_block`` consecutive flames
-    (then the clock's). The launch is recorded
+    Every call is one launch of one block per flame (then the clock's). The launch is recorded
     once, so a call only sets the step count and runs it; parameter and state arrays are
     rewritten in place elsewhere, so the recorded launch stays valid. It covers the plain model
     only, in cloths that fit one block's shared memory (:meth:`fits`), needs no force array, and
@@ -243,24 +200,17 @@ class TiledStepper(RecordedStepper):
         dt: Seconds per step.
         before_frame: Unused: the plain model has no colliders to place.
         block_dim: Lanes per block; ``None`` for :func:`default_block_dim`.
-        flames_per_block: Flames a block steps together, so that its warps have fewer idle lanes
-            (a 100-point flame fills 100 of a 128-lane block). With more than one, every lane
-            keeps points of one flame: at least one lane a point.
-
-    Raises:
-        ValueError: A ``flames_per_block`` whose block would not fit the device (its lanes or
-            shared memory), or a ``block_dim`` of fewer lanes than its points.
     """
 
     name = "tiled"
     uses_forces = False
 
     @staticmethod
-    def fits(n_points: int, device, flames_per_block: int = 1) -> bool:
-        """Whether ``flames_per_block`` flames of ``n_points`` points fit one block's shared memory on
-        ``device`` (on the CPU, where tiles live on the stack, 48 KiB)."""
+    def fits(n_points: int, device) -> bool:
+        """Whether a flame of ``n_points`` points fits one block's shared memory on ``device``
+        (on the CPU, where tiles live on the stack, 48 KiB)."""
         limit = device.max_shared_memory_per_block if device.is_cuda else 48 * 1024
-        return shared_bytes(n_points, flames_per_block) <= limit
+        return n_points * SHARED_BYTES_PER_POINT + 4 * GATE_STEPS <= limit
 
     @classmethod
     def limitation(cls, scene, device) -> str | None:
@@ -277,20 +227,11 @@ class TiledStepper(RecordedStepper):
     def speed_rank(cls, device) -> int:
         return 2 if device.is_cuda else -1
 
-    def __init__(self, model, state, dt: float, before_frame=None, block_dim: int | None = None,
-                 flames_per_block: int = 1):
+    def __init__(self, model, state, dt: float, before_frame=None, block_dim: int | None = None):
         super().__init__(model, state, dt, before_frame)
-        n, group = model.n_points, int(flames_per_block)
-        self.flames_per_block = group
-        self.block_dim = block_dim or default_block_dim(n, model.n_flames, model.device, group)
-        if group < 1 or not self.fits(n, model.device, group) or (group > 1 and group * n > MAX_LANES):
-            raise ValueError(f"flames_per_block = {flames_per_block}: {group} flames of {n} points do not fit "
-                             f"one block on {model.device.alias}")
-        if group > 1 and self.block_dim < group * n:
-            raise ValueError(f"block_dim = {self.block_dim}: a block of {group} flames needs a lane a point, "
-                             f"at least {group * n}")
+        self.block_dim = block_dim or default_block_dim(model.n_points, model.n_flames, model.device)
         self._use([wp.launch_tiled(
-            step_flames_tiled(*model.topology.grid, group), dim=[-(-model.n_flames // group)],
+            self.step_kernel(model.topology), dim=[model.n_flames],
             inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
             outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim, device=model.device,
             record_cmd=True)])

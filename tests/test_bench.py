@@ -96,12 +96,11 @@ def test_tiled_block_sizes_study_runs_and_marks_the_default(tmp_path):
     from bench import tiled_blocks
 
     doc = tiled_blocks.main(["--device", "cpu", "--flames", "4", "1048576", "--block-dims", "32", "64",
-                             "--flames-per-block", "1", "3", "--frames-per-call", "1", "3", "--seconds", "0.01",
-                             "--runs", "3", "--max-frame-s", "0.001", "--out", str(tmp_path / "out")])
+                             "--frames-per-call", "1", "3", "--seconds", "0.01", "--runs", "3",
+                             "--max-frame-s", "0.001", "--out", str(tmp_path / "out")])
     rows = doc["rows"]
-    configs = [(32, 1), (64, 1), (128, 1), (320, 3)]  # 3 flames a block: a lane a point, whole warps
-    expected = [(*config, per_call) for per_call in (1, 3) for config in configs]
-    assert [(r["block_dim"], r["flames_per_block"], r["frames_per_call"]) for r in rows] == expected
+    expected = [(32, 1), (64, 1), (128, 1), (32, 3), (64, 3), (128, 3)]
+    assert [(r["block_dim"], r["frames_per_call"]) for r in rows] == expected
     assert [r["block_dim"] for r in rows if r["default"]] == [128, 128]  # a lane per point for few flames
     assert all(r["fps"]["min"] <= r["fps"]["median"] <= r["fps"]["max"] and len(r["rates"]) == 3 for r in rows)
     assert all(("roofline_fraction" in r) == (r["frames_per_call"] == 1) for r in rows)

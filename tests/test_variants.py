@@ -138,49 +138,6 @@ def test_auto_picks_the_fastest_variant_that_covers_the_scene(device, caplog):
     assert not any("variant" in r.getMessage() for r in caplog.records)  # a choice, not a fallback
 
 
-def test_tiled_blocks_of_several_flames_give_the_same_results(device):
-    """Several flames a block, the last block short of flames: every flame steps with its own
-    parameters and wind gate exactly as in a block of its own."""
-    scene = shear_flexion_scene()  # 9 flames of 63 points, every parameter different per flame
-    one = Simulator(scene, device=device, variant="tiled")
-    one.step(120)
-    for group in (2, 4, 9):
-        sim = Simulator(scene, device=device, variant="tiled")
-        stepper = STEPPERS["tiled"](sim.model, sim.state, scene.sim_dt, flames_per_block=group)
-        assert stepper.flames_per_block == group
-        assert stepper.block_dim == (-(-group * 63 // 32) * 32)  # a lane a point, whole warps
-        stepper.step(120 * scene.substeps)
-        np.testing.assert_array_equal(sim.positions(local=True), one.positions(local=True))
-        np.testing.assert_array_equal(sim.velocities(), one.velocities())
-
-
-def test_tiled_blocks_of_several_flames_report_the_failing_flame(device):
-    from silkflame_warp import SimulationError
-
-    scene = shear_flexion_scene()
-    sim = Simulator(scene, device=device, variant="tiled")
-    sim._stepper = STEPPERS["tiled"](sim.model, sim.state, scene.sim_dt, flames_per_block=4)
-    x = sim.positions(local=True)
-    x[8, 40] = np.nan  # the last block's one flame
-    sim.state.x.assign(x)
-    with pytest.raises(SimulationError, match=r"flame 8 .*frame 1\b"):
-        sim.step(1)
-        sim.positions()
-
-
-def test_tiled_blocks_that_do_not_fit_are_refused(device):
-    scene = shear_flexion_scene()
-    sim = Simulator(scene, device=device, variant="tiled")
-    tiled = STEPPERS["tiled"]
-    for group in (0, 17):  # 17 x 63 points: more lanes than a block has
-        with pytest.raises(ValueError, match="do not fit"):
-            tiled(sim.model, sim.state, scene.sim_dt, flames_per_block=group)
-    with pytest.raises(ValueError, match="a lane a point, at least 126"):
-        tiled(sim.model, sim.state, scene.sim_dt, flames_per_block=2, block_dim=96)
-    cpu = Simulator(scene, device="cpu", variant="tiled").device  # 48 KiB: 15 flames of 63 fit, 16 do not
-    assert TiledStepper.fits(63, cpu, 15) and not TiledStepper.fits(63, cpu, 16)
-
-
 def test_a_cloth_too_large_for_shared_memory_runs_the_fused_variant(caplog):
     cloth = Cloth(width=40, height=40)  # 1,600 points: 83,200 bytes of shared memory, over the CPU's 48 KiB
     scene = Scene.grid(2, cloth=cloth)
