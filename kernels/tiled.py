@@ -233,5 +233,5 @@ class TiledStepper(RecordedStepper):
         self._use([wp.launch_tiled(
             self.step_kernel(model.topology), dim=[model.n_flames],
             inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
-            outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim, device=model.device,
-            record_cmd=True)])
+            outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim,
+            device=model.device, record_cmd=True)])

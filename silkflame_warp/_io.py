@@ -38,7 +38,7 @@ except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
 __all__ = ["USD_SUFFIXES", "FrameWriter", "OutputError", "StagingDir", "atomic_path", "check_writable", "output_errors",
-           "publish", "published", "short_name"]
+           "publish", "published", "remove_if_dead", "remove_path", "short_name"]
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
 """File name suffixes of the USD files :class:`~silkflame_warp.usd.UsdWriter` writes."""
@@ -144,7 +144,7 @@ def _held(path: Path) -> bool:
         os.close(fd)
 
 
-def _remove_if_dead(path: Path) -> None:
+def remove_if_dead(path: Path) -> None:
     """Remove a staging file or folder unless a live writer holds it."""
     if fcntl is None:  # pragma: no cover - Windows
         return
@@ -214,7 +214,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     prefix = f".{short_name(path.stem, 2 + 8 + len(path.suffix.encode()), path.parent)}."
     for leftover, _ in _staging_entries(path.parent, prefix, path.suffix):
-        _remove_if_dead(leftover)
+        remove_if_dead(leftover)
     fd, tmp = _claimed(lambda: tempfile.mkstemp(prefix=prefix, suffix=path.suffix, dir=path.parent))
     done = False
     try:
@@ -326,7 +326,7 @@ class StagingDir:
         refers to."""
         for leftover, _ in _staging_entries(self.dest.parent, self._prefix, ""):
             if leftover != getattr(self, "path", None):
-                _remove_if_dead(leftover)
+                remove_if_dead(leftover)
         if not assets or self.assets is None or self._referenced is None:
             return
         shared = self.dest.parent / self.assets

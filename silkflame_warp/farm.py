@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_path, remove_path
+from ._io import atomic_path, remove_if_dead, remove_path
 from .params import ParamError, check_int
 from .scene import Scene
 from .simulator import VARIANTS, SimulationError
@@ -462,10 +462,11 @@ def wait_all(ray, refs: dict, channel, items: list, finished: Callable, progress
 
 def remove_leftovers(folder: Path, prefix: str) -> None:
     """Remove what killed attempts left in ``folder``: the writers' hidden temporary files and
-    staging folders (``.<prefix>...``). Call it only when no task is writing there."""
+    staging folders (``.<prefix>...``), but none that a live writer still holds locked (an attempt
+    that Ray gave up on but that is still running, or another run writing to the same place)."""
     for entry in folder.iterdir():
         if entry.name.startswith("." + prefix):
-            remove_path(entry)
+            remove_if_dead(entry)
 
 
 def _remove_superseded(shard_dir: Path, plan: list[Shard]) -> None:

@@ -235,6 +235,26 @@ def test_a_sweep_of_four_variants(ray_cluster, tmp_path):
     no_leftovers(out / "variants")
 
 
+def test_leftovers_of_a_live_writer_are_kept(tmp_path):
+    """Only what killed attempts left is swept: a staging entry a live writer holds locked stays."""
+    fcntl = pytest.importorskip("fcntl")
+    from silkflame_warp.farm import remove_leftovers
+
+    dead, live = tmp_path / ".shard_0001.usdc.a1b2.tmp", tmp_path / ".shard_0002.usdc.c3d4.tmp"
+    shard = tmp_path / "shard_0003.usdc"
+    for path in (dead, live, shard):
+        path.write_bytes(b"x")
+    fd = os.open(live, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # as a writer that is still running holds its staging file
+        remove_leftovers(tmp_path, "shard_")
+        assert not dead.exists() and live.exists() and shard.exists()
+    finally:
+        os.close(fd)
+    remove_leftovers(tmp_path, "shard_")  # the writer gone, its leftover goes too
+    assert not live.exists() and shard.exists()
+
+
 def test_random_draws_run_on_top_of_the_grid():
     variants = plan_sweep("torch", {"stiffness": [60.0, 100.0]}, {"count": 3, "seed": 1,
                                                                    "phase": {"min": 0.0, "max": 6.0},
