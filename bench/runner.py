@@ -66,6 +66,8 @@ import numpy as np
 import warp as wp
 
 import silkflame_warp as sf
+from silkflame_warp.kernels import STEPPERS
+from silkflame_warp.memory import simulator_bytes
 from silkflame_warp.topology import Topology
 
 from . import newton_peer
@@ -476,8 +478,9 @@ def bytes_estimate(impl: str, flames: int) -> tuple[float, float]:
     its builder, which holds Python lists until ``finalize``.
     """
     points, springs = 100 * flames, 180 * flames
-    if impl in OURS:
-        return points * 40.0 + flames * 100.0, 0.0
+    if impl in OURS:  # what the simulator checks before it allocates
+        uses_forces = STEPPERS[OURS[impl].variant].uses_forces
+        return tuple(float(n) for n in simulator_bytes(flames, 100, forces=uses_forces, heat=False))
     if impl == "numpy":
         return points * 300.0 + springs * 600.0, 0.0
     return points * 120.0 + springs * 32.0, points * 500.0 + springs * 100.0  # host: ~67 KB/flame measured

@@ -30,8 +30,9 @@ from silkflame_warp.kernels.tiled import default_block_dim
 
 from .runner import (
     MIN_BYTES_PER_POINT,
-    available_bytes,
-    bytes_estimate,
+    Case,
+    Skip,
+    check_limits,
     copy_bandwidth,
     device_name,
     device_or_exit,
@@ -64,14 +65,11 @@ def measure(sim: sf.Simulator, block_dim: int, frames_per_call: int, calls: int,
 
 def skip_reason(n: int, last: tuple[int, float] | None, device, max_frame_s: float) -> str | None:
     """Why ``n`` flames should not be measured, or None. ``last``: (flames, best frames/s) measured before."""
-    need, have = bytes_estimate("warp-tiled", n)[0], available_bytes(device)
-    if need > 0.7 * have:
-        return f"needs about {need / 2**30:.1f} GiB on {device.alias}, {have / 2**30:.1f} GiB free"
-    if last is not None:
-        frame_s = n / last[0] / last[1]
-        if frame_s > max_frame_s:
-            return (f"too slow: about {frame_s:.3g} s per frame predicted from {last[0]} flames "
-                    f"(limit --max-frame-s {max_frame_s:g})")
+    previous = None if last is None else {"flames": last[0], "fps": {"median": last[1]}}
+    try:
+        check_limits(Case("warp-tiled", device.alias, n), previous, argparse.Namespace(max_frame_s=max_frame_s))
+    except Skip as why:
+        return str(why)
     return None
 
 
