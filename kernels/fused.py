@@ -67,9 +67,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         point takes :func:`~.integrate.advance_point` (v <- v + dt (f + buoyancy + wind) / m,
         x <- x + dt v), with the wind gated by :func:`~.integrate.wind_is_on`, and pinned points
         keep their position with zero velocity. A free point whose new position is not finite
-        records the step
-        (:func:`~.integrate.record_nonfinite`). The clock is only read: the caller advances it by
-        ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
+        records the step (:func:`~.integrate.record_nonfinite`). The clock is only read: the
+        caller advances it by ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
         flame = wp.tid()
         xf = x[flame]

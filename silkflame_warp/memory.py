@@ -97,8 +97,9 @@ def host_visible(shape, dtype, device) -> tuple[wp.array, wp.array]:
     the same memory (``host.numpy()`` views it). On CUDA that is pinned host memory, which the
     device addresses directly (unified addressing): a kernel's stores reach the host as it runs,
     so no copy is needed to see them, and a synchronisation makes sure every store has landed.
-    Only kernels write ``array`` on CUDA (not ``wp.copy``, which may copy into ``host`` instead);
-    the host writes ``host`` once the device is idle. On the CPU both are one ordinary array.
+    A copy from the device goes into ``host`` (``wp.copy(host, src)``, a copy to the host), never
+    into ``array``; the host writes ``host`` once the device is idle. On the CPU both are one
+    ordinary array.
     """
     host = wp.zeros(shape, dtype=dtype, device="cpu", pinned=device.is_cuda)
     if device.is_cpu:
