@@ -346,7 +346,13 @@ def _parser() -> argparse.ArgumentParser:
     from . import __version__
     from .simulator import VARIANTS
 
-    parser = argparse.ArgumentParser(
+    class OneLineErrors(argparse.ArgumentParser):
+        """Usage errors in one line, as every other error of the command line (its subcommands too)."""
+
+        def error(self, message: str):
+            self.exit(2, f"silkflame: error: {message} (see {self.prog} --help)\n")
+
+    parser = OneLineErrors(
         prog="silkflame",
         description="Mass-spring 'silk torch' flames simulated with NVIDIA Warp.",
     )

@@ -97,6 +97,9 @@ def test_run_scene_file_without_output(tmp_path):
          "--preview bad.toml/p.png: bad.toml is not"),
         (["run", "torch", "--out", "."], "--out .: unknown format"),
         (["scenes", "nowhere"], "scene 'nowhere' is not packaged; packaged scenes: grid144, hearth, torch"),
+        (["run", "torch", "--frames", "ten"], "argument --frames: invalid int value: 'ten' (see silkflame run --help)"),
+        (["run", "torch", "--variant", "fast"], "argument --variant: invalid choice: 'fast'"),
+        (["render"], "the following arguments are required: scene, -o/--out (see silkflame render --help)"),
     ],
 )
 def test_errors_are_one_line_without_traceback(tmp_path, args, message):
@@ -107,7 +110,7 @@ def test_errors_are_one_line_without_traceback(tmp_path, args, message):
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if line.startswith("silkflame: error:")]
     assert len(errors) == 1 and message in errors[0], result.stderr
-    assert "Traceback" not in result.stderr
+    assert "Traceback" not in result.stderr and "usage:" not in result.stderr
     assert result.stdout == ""  # validated before anything is announced
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]  # nothing written, not even a temp file
 
