@@ -370,12 +370,12 @@ def _check_offsets(value: Any, where: str) -> np.ndarray:
     return arr
 
 
-_TOP_KEYS = {"name", "description", "frames", "frame_dt", "substeps", "seed", "heat", "cloth", "layout", "params",
-             "look", "colliders"}
-_LAYOUT_KEYS = {"flames", "separation", "offsets"}
-_SCALAR_KEYS = {"frames", "frame_dt", "substeps", "seed", "heat"}
-_LOOK_KEYS = {"textures", "textured", "sequencing", "lights", "light_intensity", "ground"}
-_COLLIDER_KEYS = {f.name for f in dataclasses.fields(Collider)}
+# the scene file's keys, in file order (scene_keys documents them in this order)
+_SCALAR_KEYS = ("frames", "frame_dt", "substeps", "seed", "heat")
+_TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "params", "look", "colliders")
+_LAYOUT_KEYS = ("flames", "separation", "offsets")
+_LOOK_KEYS = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground")
+_COLLIDER_KEYS = tuple(f.name for f in dataclasses.fields(Collider))
 
 
 def _resolve_textures(textures: Any, n_flames: int, seed: int) -> np.ndarray:
@@ -398,10 +398,10 @@ def _resolve_textures(textures: Any, n_flames: int, seed: int) -> np.ndarray:
     return arr.astype(np.int32)
 
 
-def _check_keys(table: Any, allowed: set[str], where: str) -> dict:
+def _check_keys(table: Any, allowed, where: str) -> dict:
     if not isinstance(table, dict):
         raise ParamError(f"{where or 'scene'} must be a table")
-    unknown = sorted(set(table) - allowed)
+    unknown = sorted(set(table).difference(allowed))
     if unknown:
         prefix = f"{where}." if where else ""
         raise ParamError(f"unknown key {prefix + unknown[0]!r}; allowed: {', '.join(sorted(allowed))}")

@@ -15,7 +15,7 @@ import re
 from dataclasses import dataclass
 
 from .params import Cloth, Collider, FlameParams
-from .scene import Scene
+from .scene import _LAYOUT_KEYS, _LOOK_KEYS, _TOP_KEYS, Scene
 
 __all__ = ["SECTIONS", "SceneKey", "scene_file_keys", "scene_file_markdown", "scene_file_text"]
 
@@ -31,17 +31,15 @@ SECTIONS = {
 }
 """Scene-file sections (``""`` is the top level) and what each holds, in file order."""
 
-_TOP = ("name", "description", "frames", "frame_dt", "substeps", "seed", "heat")  # Scene fields at the top level
-_LOOK = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground")  # ... and under [look]
-_LAYOUT = (
-    ("flames", "1", "Number of flames, >= 1, laid out on a square grid in the XZ (ground) plane centred on the "
+_LAYOUT = {  # [layout] keys (scene._LAYOUT_KEYS): default and meaning
+    "flames": ("1", "Number of flames, >= 1, laid out on a square grid in the XZ (ground) plane centred on the "
                     "origin, like the original program's 1, 4, 9 ... 144 selector. With `offsets`, it must equal "
                     "their number."),
-    ("separation", "(cloth width + 2) x spacing", "Distance between neighbouring flames on the grid, metres, > 0 "
+    "separation": ("(cloth width + 2) x spacing", "Distance between neighbouring flames on the grid, metres, > 0 "
                                                   "(not the cloth's point spacing)."),
-    ("offsets", "none", "Explicit `[[x, y, z], ...]` base positions of the flames, metres, instead of the grid "
+    "offsets": ("none", "Explicit `[[x, y, z], ...]` base positions of the flames, metres, instead of the grid "
                         "(not with `separation`)."),
-)
+}
 
 
 @dataclass(frozen=True)
@@ -67,13 +65,13 @@ def scene_file_keys() -> list[SceneKey]:
     scene_docs = _attribute_docs(Scene)
     scene_defaults = {f.name: f.default for f in dataclasses.fields(Scene)}
     keys = [SceneKey("", n, "the file's name" if n == "name" else _toml(scene_defaults[n]), scene_docs[n])
-            for n in _TOP]
+            for n in _TOP_KEYS if n not in SECTIONS]
     keys += [SceneKey("", n, "", SECTIONS[n]) for n in SECTIONS if n]  # the tables are top-level keys too
     keys += _fields("cloth", Cloth)
-    keys += [SceneKey("layout", n, d, doc) for n, d, doc in _LAYOUT]
+    keys += [SceneKey("layout", n, *_LAYOUT[n]) for n in _LAYOUT_KEYS]
     keys += _fields("params", FlameParams)
     keys += [SceneKey("look", n, "random from seed" if n == "textures" else _toml(scene_defaults[n]), scene_docs[n])
-             for n in _LOOK]
+             for n in _LOOK_KEYS]
     keys += _fields("colliders", Collider)
     return keys
 
