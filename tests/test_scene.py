@@ -138,13 +138,13 @@ def test_scene_file_reference_lists_exactly_the_keys_the_loader_accepts():
     from silkflame_warp.scene_keys import SECTIONS, scene_file_keys, scene_file_markdown
 
     keys = scene_file_keys()
-    documented = {section: {k.name for k in keys if k.section == section} for section in SECTIONS}
-    assert documented[""] == scene_module._TOP_KEYS
+    documented = {section: tuple(k.name for k in keys if k.section == section) for section in SECTIONS}
+    assert documented[""] == scene_module._TOP_KEYS  # in the validator's order, which is the files' order
     assert documented["layout"] == scene_module._LAYOUT_KEYS
     assert documented["look"] == scene_module._LOOK_KEYS
     assert documented["colliders"] == scene_module._COLLIDER_KEYS
-    assert documented["cloth"] == {f.name for f in dataclasses.fields(Cloth)}
-    assert documented["params"] == set(FlameParams.field_names())
+    assert documented["cloth"] == tuple(f.name for f in dataclasses.fields(Cloth))
+    assert documented["params"] == tuple(FlameParams.field_names())
     assert all(len(k.doc) > 10 for k in keys), [k for k in keys if len(k.doc) <= 10]
     page = scene_file_markdown()
     assert all(f"| `{k.name}` |" in page for k in keys if not (k.section == "" and k.name in SECTIONS))
