@@ -695,7 +695,8 @@ def _close_loop(images: dict, motions: dict | None, n: int, crossfade: int | Non
         ``(info, cells, motion vectors)``.
     """
     premult = {j: _premultiplied(images[j], peak) for j in images}
-    median = float(np.median([frame_difference(premult[j], premult[j + 1]) for j in range(n - 1)]))
+    steps = [frame_difference(premult[j], premult[j + 1]) for j in range(n - 1)]
+    median = float(np.median(steps))
     seam = frame_difference(premult[n], premult[0])
     ratio = seam / median if median > 0 else (0.0 if seam == 0 else math.inf)
     if crossfade is not None:
@@ -710,9 +711,12 @@ def _close_loop(images: dict, motions: dict | None, n: int, crossfade: int | Non
                 draw(j)
                 premult[j] = _premultiplied(images[j], peak)
         cells, mvs = _crossfade(images, premult, motions, n, fade, peak)
-        final = [_premultiplied(c, peak) for c in cells]
+        kept = n - fade  # frames the fade leaves as drawn, and the steps between them, are known already
+        final = [premult[j] if j < kept else _premultiplied(cells[j], peak) for j in range(n)]
         wrap = frame_difference(final[-1], final[0])
-        final_median = float(np.median([frame_difference(final[j], final[j + 1]) for j in range(n - 1)]))
+        final_steps = steps[:max(0, kept - 1)] + [frame_difference(final[j], final[j + 1])
+                                                  for j in range(max(0, kept - 1), n - 1)]
+        final_median = float(np.median(final_steps))
         wrap_ratio = wrap / final_median if final_median > 0 else 0.0
         if wrap_ratio <= LOOP_TARGET:
             break
