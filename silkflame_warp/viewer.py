@@ -271,9 +271,10 @@ class Viewer:
                 self.device_text.value = self.sim.device.alias
                 hand = self.controller.hand
                 self.hand.value = hand is not None
-                radius = hand[1] if hand is not None else self.controller.default_hand()[1]
-                self.hand_radius.min, self.hand_radius.max = 0.1 * radius, 3.0 * radius
-                self.hand_radius.step = 0.01 * radius
+                usual = self.controller.default_hand()[1]  # the range follows the flames' size, not the value
+                radius = hand[1] if hand is not None else usual
+                self.hand_radius.min, self.hand_radius.max = min(0.1 * usual, radius), max(3.0 * usual, radius)
+                self.hand_radius.step = 0.01 * usual
                 self.hand_radius.value = radius
             finally:
                 self._syncing = False

@@ -126,7 +126,9 @@ def test_load_scene_and_export(viewer, tmp_path):
 def test_the_hand_toggle_drags_a_sphere_through_the_flames(viewer):
     viewer.hand.value = True
     assert len(viewer.sim.scene.colliders) == 1 and viewer._hand_control is not None
+    span = viewer.hand_radius.min, viewer.hand_radius.max
     viewer.hand_radius.value = 2.0
+    assert (viewer.hand_radius.min, viewer.hand_radius.max) == span  # the range stays while the value moves
     viewer._hand_control.position = (0.0, 5.0, -1.0)
     viewer.controller.move_hand(viewer._hand_control.position)  # what the control's on_update does on a drag
     viewer.run_button.value = True
