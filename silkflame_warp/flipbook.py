@@ -49,7 +49,7 @@ import warp as wp
 
 from ._io import atomic_path, check_writable
 from .model import Model
-from .params import FlameParams, ParamError
+from .params import FlameParams, ParamError, check_int
 from .png import read_png, write_png
 from .render import DEFAULT_BACKGROUND, Camera, Renderer, check_image_path, write_images
 from .scene import Scene
@@ -228,8 +228,7 @@ def bake_flipbook(
         raise ParamError(f"bits = {bits!r}: must be 8 or 16")
     if motion_y not in _MOTION_Y:
         raise ParamError(f"motion_y = {motion_y!r}: must be one of {', '.join(_MOTION_Y)}")
-    if isinstance(variants, bool) or not isinstance(variants, (int, np.integer)) or variants < 1:
-        raise ParamError(f"variants = {variants!r}: must be an integer >= 1")
+    variants = check_int("variants", variants, 1)
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < math.inf):
         raise ParamError(f"fps = {fps!r}: must be a finite number > 0")
     for name, value, lower in (("warmup", warmup, 0.0), ("search", search, 0.0)):

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from .memory import check_host_memory
-from .params import VECTOR_FIELDS, Cloth, Collider, FlameParams, ParamError, _is_real
+from .params import VECTOR_FIELDS, Cloth, Collider, FlameParams, ParamError, _is_real, check_int
 from .stability import check_stability
 from .topology import Topology
 
@@ -422,9 +422,7 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
     else:
         offsets = grid_offsets(layout.get("flames", 1), layout.get("separation"), cloth)
 
-    seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParamError(f"seed = {seed!r}: must be an integer >= 0")
+    seed = check_int("seed", data.get("seed", 0), 0)
     names = FlameParams.field_names()
     table = _check_keys(data.get("params", {}), set(names), "params")
     values = {

@@ -13,7 +13,7 @@ import warp as wp
 from .kernels import STEPPERS, world_positions
 from .memory import check_memory, host_visible
 from .model import Model, State
-from .params import Collider, FlameParams, ParamError
+from .params import Collider, FlameParams, ParamError, check_int
 from .scene import Scene
 
 __all__ = ["MAX_STEPS_PER_CALL", "VARIANTS", "SimulationError", "Simulator", "choose_variant", "resolve_device"]
@@ -205,9 +205,7 @@ class Simulator:
         Raises:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
         """
-        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 0:
-            raise ParamError(f"frames = {frames!r}: must be an integer >= 0")
-        frames = int(frames)
+        frames = check_int("frames", frames, 0)
         if self.device.is_cuda:
             self._check_finite()  # earlier calls' failures, as far as the device has got
         per_frame = self.scene.substeps
