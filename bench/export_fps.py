@@ -14,9 +14,8 @@ run then ``--runs`` timed runs, each into a fresh folder; frames/s is frames / s
 as min / median / max, and every case's median is compared with UsdRenderer's from the same run.
 
 Cases: our ``UsdWriter`` to .usdc, .usda and .usdz: the same meshes with our materials and no
-lights (like for like), then with each flame's light (the default), then with velocities too, then
-with lights and texture sequencing in each of its two encodings (``st``: a time-sampled
-``primvars:st``; ``transform``: a time-sampled UsdTransform2d per flame material); and
+lights (like for like), then with each flame's light (the default), then with velocities too
+(texture sequencing's two encodings are measured by :mod:`bench.sequence_encoding`); and
 ``warp.render.UsdRenderer`` to .usdc writing the same meshes (points in world space, the quads
 split into triangles), with the calls it is designed for: ``begin_frame``, ``render_mesh`` per
 flame, ``end_frame``, then ``save``. Size on disk is reported per frame without the textures
@@ -149,9 +148,6 @@ def main(argv=None) -> None:
             export = lambda path, v=with_v, on=lights: write_ours(path, sim, positions, velocities, v, on)  # noqa: E731
             label = "UsdWriter" + (" + lights" if lights else "") + (" + velocities" if with_v else "")
             rows.append(measure(label, suffix, export, n_frames, args.runs))
-        for encoding in ("st", "transform"):
-            export = lambda path, e=encoding: write_ours(path, sim, positions, velocities, False, True, e)  # noqa: E731
-            rows.append(measure(f"UsdWriter + lights + sequencing {encoding}", suffix, export, n_frames, args.runs))
     base = rows[0]["fps_median"]
     for row in rows:
         row["x_usd_renderer"] = row["fps_median"] / base
