@@ -105,16 +105,21 @@ class RecordedStepper(Stepper):
         self._launches = launches
         self._pool = ThreadPoolExecutor(len(launches)) if len(launches) > 1 else None
 
+    def _launches_for(self, n_steps: int) -> list:
+        """The recorded launches that run a call of ``n_steps`` steps (all of them, unless a variant chooses)."""
+        return self._launches
+
     def step(self, n_steps: int) -> None:
         """Advance every flame by ``n_steps`` steps and the clock with them."""
         if n_steps <= 0:
             return
-        for launch in self._launches:
+        launches = self._launches_for(n_steps)
+        for launch in launches:
             launch.set_param_at_index(0, int(n_steps))
         if self._pool is None:
-            self._launches[0].launch()
+            launches[0].launch()
         else:
-            for done in [self._pool.submit(launch.launch) for launch in self._launches]:
+            for done in [self._pool.submit(launch.launch) for launch in launches]:
                 done.result()
         launch_advance_clock(self.model, self.state, n_steps)
 

@@ -70,16 +70,20 @@ def point_vel(s: point_state) -> wp.vec3:
 
 
 @functools.cache
-def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...]) -> wp.Kernel:
+def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], turns: int = 1) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
-    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`); compiled once per grid."""
+    ``offsets`` away (:func:`~silkflame_warp.topology.spring_offsets`), a block stepping ``turns``
+    flames in turn; compiled once per grid and ``turns``."""
     n_points = width * height
     stencil = [*offsets, *((-rows, -cols, family) for rows, cols, family in offsets)]
     n_springs = len(stencil)
     stencil_m = offsets_matrix(stencil)
     free_bit = 1 << n_springs
+    prefetch_chunks = -(-n_points // 32)
+    prefetch_matrix = wp.types.matrix(shape=(prefetch_chunks, 3), dtype=float)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"fast_math": True, "max_unroll": n_springs})
+    @wp.kernel(module="unique", enable_backward=False,
+               module_options={"fast_math": True, "max_unroll": max(n_springs, prefetch_chunks)})
     def step_flames_tiled(
         n_steps: int,
         # Model:
@@ -94,9 +98,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         first_nonfinite: wp.array(dtype=wp.int64),
         failed: wp.array(dtype=wp.int32),
     ):
-        """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock[0]`` onwards.
+        """Advance ``turns`` consecutive flames, one after another, by ``n_steps`` steps of semi-implicit
+        Euler each, steps ``clock[0]`` onwards.
 
-        One block per flame; lane ``l`` of ``B`` handles points l, l + B, ... Per step a free
+        One block per ``turns`` flames; lane ``l`` of ``B`` handles points l, l + B, ... Per step a free
         point takes the sum of :func:`~.springs.spring_force` over its springs (the grid
         offsets of :func:`~silkflame_warp.topology.spring_offsets`, both ways) plus buoyancy and
         the gated wind, then v <- v + dt f / m, x <- x + dt v; pinned points keep their position
@@ -104,14 +109,15 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         (:func:`~.integrate.record_nonfinite`). The clock is only read: the caller advances it by
         ``n_steps`` afterwards (:func:`~.integrate.advance_clock`).
         """
-        flame, lane = wp.tid()
+        block, lane = wp.tid()
         lanes = wp.block_dim()
+        n_flames = x.shape[0]
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
         gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
-        # every load of the flame issued before the one barrier (a register tile each, then one copy in)
-        xs = wp.tile_load(x, shape=(1, n_points), offset=(flame, 0), storage="register")
-        vs = wp.tile_load(v, shape=(1, n_points), offset=(flame, 0), storage="register")
-        wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
+        first_flame = block * turns
+        # the first flame's loads issued before anything else (a register tile each, copied in after the links)
+        xs = wp.tile_load(x, shape=(1, n_points), offset=(first_flame, 0), storage="register")
+        vs = wp.tile_load(v, shape=(1, n_points), offset=(first_flame, 0), storage="register")
         # per point, once a launch: bit e set when spring e's other end is on the grid, FREE when free
         links = wp.tile_empty(shape=n_points, dtype=int, storage="shared")
         for first in range(0, n_points, lanes):
@@ -129,51 +135,95 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             wp.tile_scatter_masked(links, q, bits, ok)
         start = clock[0]
         h = float(dt)
-        props = load_flame(flames, flame)
-        gain = h * props.inv_mass
-        for i in range(n_steps):
-            step = start + wp.int64(i)
-            if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
-                for ahead in range(0, GATE_STEPS, lanes):
-                    j = ahead + lane
-                    ok = j < GATE_STEPS
-                    gate = wind_is_on(step + wp.int64(j), dt, props.phase, props.on, props.off)
-                    wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
-            windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
-            old = i % 2
+        wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
+        # with 32 lanes or more, each lane holds its points of the next flame in registers (px, pv)
+        prefetch = turns > 1 and lanes * prefetch_chunks >= n_points
+        px = prefetch_matrix()
+        pv = prefetch_matrix()
+        n_turns = wp.min(turns, n_flames - first_flame)  # known at run time only, so the loop is never unrolled
+        for turn in range(n_turns):
+            flame = first_flame + turn
+            if turn > 0:  # this flame's points: from the lanes' registers, or (fewer lanes) from device memory
+                if prefetch:
+                    for c in range(prefetch_chunks):
+                        p = lane + c * lanes
+                        ok = p < n_points
+                        wp.tile_scatter_masked(states, 0, wp.where(ok, p, 0), pack_state(px[c], pv[c]), ok)
+                else:
+                    for first in range(0, n_points, lanes):
+                        p = first + lane
+                        ok = p < n_points
+                        q = wp.where(ok, p, 0)
+                        wp.tile_scatter_masked(states, 0, q, pack_state(x[flame, q], v[flame, q]), ok)
+            if prefetch and turn + 1 < n_turns:  # the next flame's points, loading while this one steps
+                for c in range(prefetch_chunks):
+                    q = wp.min(lane + c * lanes, n_points - 1)
+                    px[c] = x[flame + 1, q]
+                    pv[c] = v[flame + 1, q]
+            props = load_flame(flames, flame)
+            gain = h * props.inv_mass
+            for i in range(n_steps):
+                step = start + wp.int64(i)
+                if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
+                    for ahead in range(0, GATE_STEPS, lanes):
+                        j = ahead + lane
+                        ok = j < GATE_STEPS
+                        gate = wind_is_on(step + wp.int64(j), dt, props.phase, props.on, props.off)
+                        wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
+                windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
+                old = i % 2
+                for first in range(0, n_points, lanes):
+                    p = first + lane
+                    ok = p < n_points
+                    q = wp.where(ok, p, 0)
+                    me = wp.tile_extract(states, old, q)
+                    pos = point_pos(me)
+                    vel = point_vel(me)
+                    bits = wp.tile_extract(links, q)
+                    if (bits & free_bit) == 0:
+                        vel = wp.vec3(0.0)
+                    else:
+                        force = wp.vec3(0.0)
+                        for e in range(n_springs):  # a missing neighbour is the point itself: zero force
+                            family = stencil_m[e, 2]
+                            linked = (bits & (1 << e)) != 0
+                            b = wp.where(linked, q + stencil_m[e, 0] * width + stencil_m[e, 1], q)
+                            other = wp.tile_extract(states, old, b)
+                            kf = family_value(props.k, family)
+                            lf = family_value(props.rest, family)
+                            force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
+                        pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
+                        if ok and not wp.isfinite(pos):
+                            record_nonfinite(first_nonfinite, flame, step, failed)
+                    wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
+            last = n_steps % 2
             for first in range(0, n_points, lanes):
                 p = first + lane
-                ok = p < n_points
-                q = wp.where(ok, p, 0)
-                me = wp.tile_extract(states, old, q)
-                pos = point_pos(me)
-                vel = point_vel(me)
-                bits = wp.tile_extract(links, q)
-                if (bits & free_bit) == 0:
-                    vel = wp.vec3(0.0)
-                else:
-                    force = wp.vec3(0.0)
-                    for e in range(n_springs):  # a missing neighbour is the point itself: zero force
-                        family = stencil_m[e, 2]
-                        linked = (bits & (1 << e)) != 0
-                        b = wp.where(linked, q + stencil_m[e, 0] * width + stencil_m[e, 1], q)
-                        other = wp.tile_extract(states, old, b)
-                        kf = family_value(props.k, family)
-                        lf = family_value(props.rest, family)
-                        force += spring_force(pos, point_pos(other), vel, point_vel(other), kf, lf, props.c)
-                    pos, vel = advance_point(pos, vel, force, props.buoyancy, windy, props.push, gain, h)
-                    if ok and not wp.isfinite(pos):
-                        record_nonfinite(first_nonfinite, flame, step, failed)
-                wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
-        last = n_steps % 2
-        for first in range(0, n_points, lanes):
-            p = first + lane
-            if p < n_points:
-                s = wp.tile_extract(states, last, p)
-                x[flame, p] = point_pos(s)
-                v[flame, p] = point_vel(s)
+                if p < n_points:
+                    s = wp.tile_extract(states, last, p)
+                    x[flame, p] = point_pos(s)
+                    v[flame, p] = point_vel(s)
 
     return step_flames_tiled
+
+
+TURNS = 8
+"""Flames a prefetching block steps one after another (:func:`default_turns`)."""
+
+TURNS_MAX_STEPS = 50
+"""The most steps a call may have for its blocks to prefetch. Moving a flame's state in and out of
+the chip takes about as long as 19 of its steps, so hiding that pays in short calls; in long ones
+the registers the prefetch holds cost more than it hides (bench/NOTES.md; NVIDIA H100, a million
+flames, against one flame a block: 1.26x at 10 steps a call, 1.04x at 50, 0.99x at 100)."""
+
+
+def default_turns(n_flames: int, block_dim: int, device) -> int:
+    """Flames a block steps in turn, the next one's points loading into its lanes' registers while
+    it steps one: :data:`TURNS` for one-warp blocks on CUDA with flames enough for every
+    multiprocessor's 32 block slots that many times over, else 1 (no prefetch)."""
+    if device.is_cuda and block_dim == 32 and n_flames >= TURNS * 32 * device.sm_count:
+        return TURNS
+    return 1
 
 
 def default_block_dim(n_points: int, n_flames: int, device) -> int:
@@ -188,9 +238,11 @@ def default_block_dim(n_points: int, n_flames: int, device) -> int:
 class TiledStepper(RecordedStepper):
     """The tiled variant: steps a model's flames with :func:`step_flames_tiled`, then advances the clock.
 
-    Every call is one launch of one block per flame (then the clock's). The launch is recorded
-    once, so a call only sets the step count and runs it; parameter and state arrays are
-    rewritten in place elsewhere, so the recorded launch stays valid. It covers the plain model
+    Every call is one launch (then the clock's): of one block per flame, or, for a call of few
+    steps with flames enough (:func:`default_turns`), of one block per :data:`TURNS` flames, each
+    block loading the next flame while it steps one. The launches are recorded once, so a call
+    only sets the step count and runs one; parameter and state arrays are rewritten in place
+    elsewhere, so the recorded launches stay valid. It covers the plain model
     only, in cloths that fit one block's shared memory (:meth:`fits`), needs no force array, and
     is the fastest variant on CUDA (on the CPU, slower than the fused one).
 
@@ -200,6 +252,9 @@ class TiledStepper(RecordedStepper):
         dt: Seconds per step.
         before_frame: Unused: the plain model has no colliders to place.
         block_dim: Lanes per block; ``None`` for :func:`default_block_dim`.
+        turns: Flames a block steps one after another in calls of at most :data:`TURNS_MAX_STEPS`
+            steps, prefetching the next (longer calls take one flame a block); ``None`` for
+            :func:`default_turns`.
     """
 
     name = "tiled"
@@ -224,14 +279,28 @@ class TiledStepper(RecordedStepper):
         return step_flames_tiled(*topology.grid)
 
     @classmethod
+    def kernels(cls, topology) -> list[wp.Kernel]:
+        return [*super().kernels(topology), step_flames_tiled(*topology.grid, TURNS)]
+
+    @classmethod
     def speed_rank(cls, device) -> int:
         return 2 if device.is_cuda else -1
 
-    def __init__(self, model, state, dt: float, before_frame=None, block_dim: int | None = None):
+    def __init__(self, model, state, dt: float, before_frame=None, block_dim: int | None = None,
+                 turns: int | None = None):
         super().__init__(model, state, dt, before_frame)
         self.block_dim = block_dim or default_block_dim(model.n_points, model.n_flames, model.device)
-        self._use([wp.launch_tiled(
-            self.step_kernel(model.topology), dim=[model.n_flames],
-            inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
-            outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim,
-            device=model.device, record_cmd=True)])
+        self.turns = turns or default_turns(model.n_flames, self.block_dim, model.device)
+
+        def record(turns: int):
+            return wp.launch_tiled(
+                step_flames_tiled(*model.topology.grid, turns), dim=[-(-model.n_flames // turns)],
+                inputs=[0, model.point_free, model.flames, state.clock, wp.float64(dt)],
+                outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim,
+                device=model.device, record_cmd=True)
+
+        self._use([record(1)])
+        self._in_turn = [record(self.turns)] if self.turns > 1 else self._launches
+
+    def _launches_for(self, n_steps: int) -> list:
+        return self._in_turn if n_steps <= TURNS_MAX_STEPS else self._launches

@@ -7,6 +7,7 @@ import pytest
 
 from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator
 from silkflame_warp.kernels import STEPPERS, TiledStepper
+from silkflame_warp.kernels.tiled import TURNS, TURNS_MAX_STEPS
 
 
 def close(x, x_ref, rtol=1e-4):
@@ -99,6 +100,25 @@ def test_tiled_block_size_does_not_change_results(device):
         np.testing.assert_array_equal(sim.positions(local=True), sims[0].positions(local=True))
         np.testing.assert_array_equal(sim.velocities(), sims[0].velocities())
     assert np.abs(sims[0].positions(local=True) - sims[0].model.topology.rest_points).max() > 0.5
+
+
+@pytest.mark.parametrize("name", ["variety", "shear_flexion"])
+def test_flames_taken_in_turn_step_as_with_a_block_each(device, name):
+    """Blocks that step several flames one after another, loading the next one's points while they
+    step one (on CUDA, into registers), give every flame what a block of its own gives it."""
+    scene = SCENES[name]()
+    sims = [Simulator(scene, device=device, variant="tiled") for _ in range(3)]
+    steppers = [STEPPERS["tiled"](sim.model, sim.state, scene.sim_dt, block_dim=32, turns=turns)
+                for sim, turns in zip(sims, (1, 4, TURNS), strict=True)]  # 4: a short last block
+    assert [s.turns for s in steppers] == [1, 4, TURNS]
+    assert scene.substeps <= TURNS_MAX_STEPS  # calls of a frame: short enough for the blocks to take turns
+    for _ in range(30):
+        for stepper in steppers:
+            stepper.step(scene.substeps)
+    for sim in sims[1:]:
+        np.testing.assert_array_equal(sim.positions(local=True), sims[0].positions(local=True))
+        np.testing.assert_array_equal(sim.velocities(), sims[0].velocities())
+    assert np.abs(sims[0].positions(local=True) - sims[0].model.topology.rest_points).max() > 0.02  # it moved
 
 
 @FAST
