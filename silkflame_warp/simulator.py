@@ -27,6 +27,14 @@ MAX_STEPS_PER_CALL = 2**31 - 1
 """The most integration steps one stepper call is given: the kernels count them in 32 bits.
 :meth:`Simulator.step` advances larger counts in calls of whole frames, at most this many steps each."""
 
+DIRECT_READ_BYTES = 512 * 1024
+"""On CUDA, the largest read-back whose kernel writes straight into host memory; a larger one is
+written on the device in slices of :data:`STAGING_BYTES` and each slice copied by the copy engine
+(NVIDIA H100: 28 against 36 us at 169 KiB, but 170 against 24 ms at 1.2 GiB; bench/NOTES.md)."""
+
+STAGING_BYTES = 64 * 1024 * 1024
+"""The device buffer a large read-back is written through, slice by slice."""
+
 log = logging.getLogger("silkflame_warp")
 
 
@@ -370,9 +378,9 @@ class Simulator:
             return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
         return self._read("world", self.state.x, fill=self._add_offsets)  # on CUDA, added on the device
 
-    def _add_offsets(self, world: wp.array) -> None:
-        """``world = x + offsets``, on the device."""
-        wp.launch(world_positions, dim=world.shape, inputs=[self.state.x, self.model.offsets_device],
+    def _add_offsets(self, world: wp.array, lo: int, hi: int) -> None:
+        """``world = x + offsets`` for flames ``lo`` to ``hi``, on the device."""
+        wp.launch(world_positions, dim=world.shape, inputs=[self.state.x[lo:hi], self.model.offsets_device[lo:hi]],
                   outputs=[world], device=self.device)
 
     def velocities(self) -> np.ndarray:
@@ -380,25 +388,36 @@ class Simulator:
         return self._read("v", self.state.v)
 
     def _read(self, name: str, array: wp.array, fill=None) -> np.ndarray:
-        """A host copy of ``array``, or of what ``fill(out)`` writes into an array ``out`` of its shape.
+        """A host copy of ``array``, or of what ``fill(out, lo, hi)`` writes into ``out``: rows ``lo``
+        to ``hi`` of an array of its shape.
 
-        On CUDA each read-back is one replay of a graph, captured at the first read of ``name``: of
-        a copy of ``array`` into pinned host memory kept for ``name``, or of ``fill``'s kernels
-        writing straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy).
-        The device having caught up, every earlier non-finite failure is raised here
-        (:class:`SimulationError`).
+        On CUDA each read-back is one replay of a graph, captured at the first read of ``name``, into
+        pinned host memory kept for ``name``: a copy of ``array``; or ``fill``'s kernels writing
+        straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy) up to
+        :data:`DIRECT_READ_BYTES`, beyond that into a device buffer of :data:`STAGING_BYTES`, a
+        slice of rows at a time, each slice then copied. The device having caught up, every earlier
+        non-finite failure is raised here (:class:`SimulationError`).
         """
         if self.device.is_cpu:
             return _host_copy(array)
         if name not in self._readers:
             out, host = host_visible(array.shape, array.dtype, self.device)
+            rows, row_bytes = array.shape[0], array.capacity // array.shape[0]
+            staged = fill is not None and array.capacity > DIRECT_READ_BYTES
+            staging = wp.empty((max(1, STAGING_BYTES // row_bytes), *array.shape[1:]), dtype=array.dtype,
+                               device=self.device) if staged else None
             with wp.ScopedCapture(device=self.device) as capture:
                 if fill is None:
                     wp.copy(host, array)
+                elif staging is None:
+                    fill(out, 0, rows)
                 else:
-                    fill(out)
-            self._readers[name] = capture.graph, host.numpy()  # the view keeps the memory the graph writes
-        graph, view = self._readers[name]
+                    for lo in range(0, rows, len(staging)):
+                        hi = min(rows, lo + len(staging))
+                        fill(staging[: hi - lo], lo, hi)
+                        wp.copy(host[lo:hi], staging[: hi - lo])
+            self._readers[name] = capture.graph, host.numpy(), staging  # the view and buffer the graph uses
+        graph, view, _ = self._readers[name]
         wp.capture_launch(graph)
         wp.synchronize_device(self.device)
         self._check_finite()

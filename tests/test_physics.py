@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology
+from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology, simulator
 from silkflame_warp.kernels import launch_eval_spring_forces
 from silkflame_warp.simulator import VARIANTS
 from silkflame_warp.stability import max_stable_dt
@@ -279,3 +279,22 @@ def test_world_positions_are_local_plus_offset_rounded_once(device, variant):
     expected = (local.astype(np.float64) + offsets[:, None, :]).astype(np.float32)
     np.testing.assert_array_equal(sim.positions(), expected)
     np.testing.assert_array_equal(sim.positions(local=True), local)  # the read-back buffer is not shared out
+
+
+def test_a_large_read_back_is_staged_in_slices_alike(monkeypatch):
+    """On CUDA a read-back larger than DIRECT_READ_BYTES goes through a device buffer a slice at a time
+    (here three flames a slice, the last one short): the same numbers as the direct write."""
+    if not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    offsets = np.array([[float(i) * 1e4, -3.25 * i, 0.5] for i in range(8)])
+    direct, staged = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))
+    for sim in (direct, staged):
+        sim.step(37)
+    expected = direct.positions()  # 8 flames of 100 points: written straight into host memory
+    assert direct._readers["world"][2] is None
+    monkeypatch.setattr(simulator, "DIRECT_READ_BYTES", 0)
+    monkeypatch.setattr(simulator, "STAGING_BYTES", 3 * staged.model.n_points * 12)
+    np.testing.assert_array_equal(staged.positions(), expected)
+    assert len(staged._readers["world"][2]) == 3
+    local = staged.positions(local=True)
+    np.testing.assert_array_equal(expected, (local.astype(np.float64) + offsets[:, None, :]).astype(np.float32))
