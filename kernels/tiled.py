@@ -4,7 +4,10 @@ One block owns one flame and runs every step asked for in one launch. At the sta
 loads its flame's positions and velocities from device memory, every load issued before the one
 barrier that follows (a register tile each, copied into shared memory at once), and works out
 each point's links once: which of its springs have another end on the grid, and whether the
-point is free. At the end it copies the state back. In between nothing leaves the chip: per step
+point is free. At the end it copies the state back. In a call of few steps over many flames a
+block owns :data:`TURNS` consecutive flames instead and steps them one after another, each lane
+holding its points of the next flame in registers, loaded while it steps this one, so that moving
+the state in and out overlaps the stepping (:func:`default_turns`). In between nothing leaves the chip: per step
 each lane gathers the forces on its point from its grid neighbours (each spring is evaluated once
 from each end, so no two lanes write the same force and there are no atomics), integrates it, and
 writes the result into the other half of a double buffer, so that every lane reads the state of
@@ -115,9 +118,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
         gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
         first_flame = block * turns
-        # the first flame's loads issued before anything else (a register tile each, copied in after the links)
+        # every load of the first flame issued before the one barrier (a register tile each, then one copy in)
         xs = wp.tile_load(x, shape=(1, n_points), offset=(first_flame, 0), storage="register")
         vs = wp.tile_load(v, shape=(1, n_points), offset=(first_flame, 0), storage="register")
+        wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
         # per point, once a launch: bit e set when spring e's other end is on the grid, FREE when free
         links = wp.tile_empty(shape=n_points, dtype=int, storage="shared")
         for first in range(0, n_points, lanes):
@@ -135,7 +139,6 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             wp.tile_scatter_masked(links, q, bits, ok)
         start = clock[0]
         h = float(dt)
-        wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
         # with 32 lanes or more, each lane holds its points of the next flame in registers (px, pv)
         prefetch = turns > 1 and lanes * prefetch_chunks >= n_points
         px = prefetch_matrix()
