@@ -217,7 +217,7 @@ TURNS_MAX_STEPS = 50
 """The most steps a call may have for its blocks to prefetch. Moving a flame's state in and out of
 the chip takes about as long as 19 of its steps, so hiding that pays in short calls; in long ones
 the registers the prefetch holds cost more than it hides (bench/NOTES.md; NVIDIA H100, a million
-flames, against one flame a block: 1.26x at 10 steps a call, 1.04x at 50, 0.99x at 100)."""
+flames, against one flame a block: 1.25x at 10 steps a call, 1.04x at 50, 0.99x at 100)."""
 
 
 def default_turns(n_flames: int, block_dim: int, device) -> int:
