@@ -4,10 +4,7 @@ One block owns one flame and runs every step asked for in one launch. At the sta
 loads its flame's positions and velocities from device memory, every load issued before the one
 barrier that follows (a register tile each, copied into shared memory at once), and works out
 each point's links once: which of its springs have another end on the grid, and whether the
-point is free. At the end it copies the state back. In a call of few steps over many flames a
-block owns :data:`TURNS` consecutive flames instead and steps them one after another, each lane
-holding its points of the next flame in registers, loaded while it steps this one, so that moving
-the state in and out overlaps the stepping (:func:`default_turns`). In between nothing leaves the chip: per step
+point is free. At the end it copies the state back. In between nothing leaves the chip: per step
 each lane gathers the forces on its point from its grid neighbours (each spring is evaluated once
 from each end, so no two lanes write the same force and there are no atomics), integrates it, and
 writes the result into the other half of a double buffer, so that every lane reads the state of
@@ -15,6 +12,11 @@ the step before. A barrier follows each write (``wp.tile_scatter_masked``). A mi
 taken to be the point itself, a spring of zero length and so zero force, so the loop over springs
 has no branch. Device memory then sees each point's state read and written once per launch:
 48 bytes per point, however many steps the launch runs.
+
+In a call of few steps over many flames a block owns :data:`TURNS` consecutive flames instead and
+steps them one after another, each lane holding its points of the next flame in registers, loaded
+while it steps this one, so that moving the state in and out overlaps the stepping
+(:func:`default_turns`, :data:`TURNS_MAX_STEPS`).
 
 The arithmetic per spring and per point is the reference's (:func:`~.springs.spring_force`, the
 same integrator and wind gate), compiled with fast math (approximate division and square root),
