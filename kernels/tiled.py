@@ -34,7 +34,8 @@ as in the other variants, so every variant has the same integrator by constructi
 sm_90, the struct costs nothing against one argument per array: the same 56 registers, and no
 more instructions (bench/NOTES.md).
 
-On the CPU, Warp runs one lane per block, which then walks all of its flame's points, and a launch
+On the CPU, Warp runs one lane per block (unless its cooperative CPU blocks are enabled, as the
+tests do to run the kernel with its lanes), which then walks all of its flame's points, and a launch
 runs on one core, so this variant is slower there than the thread-per-flame one (:mod:`.fused`);
 it is built for CUDA.
 """

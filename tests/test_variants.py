@@ -4,6 +4,7 @@ import logging
 
 import numpy as np
 import pytest
+import warp as wp
 
 from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator
 from silkflame_warp.kernels import STEPPERS, TiledStepper
@@ -86,10 +87,10 @@ def test_slices_of_flames_step_alike(device):
     np.testing.assert_array_equal(sims[0].positions(local=True), sims[1].positions(local=True))
 
 
-def test_tiled_block_size_does_not_change_results(device):
-    """One lane per point or several points per lane: each point sums the same springs in the same order."""
-    if device == "cpu":
-        pytest.skip("the CPU runs one lane per block, whatever the block size")
+def test_tiled_block_size_does_not_change_results(device, monkeypatch):
+    """One lane per point or several points per lane: each point sums the same springs in the same order.
+    (On the CPU, with Warp's cooperative CPU blocks, which give a block its lanes.)"""
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", True)
     scene = shear_flexion_scene()  # 63 points
     sims = [Simulator(scene, device=device, variant="tiled") for _ in range(3)]
     assert sims[0].stepper.block_dim == 64
@@ -102,10 +103,13 @@ def test_tiled_block_size_does_not_change_results(device):
     assert np.abs(sims[0].positions(local=True) - sims[0].model.topology.rest_points).max() > 0.5
 
 
-@pytest.mark.parametrize("name", ["variety", "shear_flexion"])
-def test_flames_taken_in_turn_step_as_with_a_block_each(device, name):
-    """Blocks that step several flames one after another, loading the next one's points while they
-    step one (on CUDA, into registers), give every flame what a block of its own gives it."""
+@pytest.mark.parametrize("name, cpu_blocks", [("variety", True), ("shear_flexion", True), ("variety", False)])
+def test_flames_taken_in_turn_step_as_with_a_block_each(device, name, cpu_blocks, monkeypatch):
+    """Blocks that step several flames one after another, each lane loading its points of the next
+    flame into registers while they step one, give every flame what a block of its own gives it.
+    On the CPU the blocks get their 32 lanes from Warp's cooperative CPU blocks, so the register
+    prefetch runs there too; without them a block has one lane, which reads each flame itself."""
+    monkeypatch.setattr(wp.config, "enable_cpu_blocks", cpu_blocks)
     scene = SCENES[name]()
     sims = [Simulator(scene, device=device, variant="tiled") for _ in range(3)]
     steppers = [STEPPERS["tiled"](sim.model, sim.state, scene.sim_dt, block_dim=32, turns=turns)
