@@ -2,7 +2,8 @@
 
 Workload: the seed workload (:func:`bench.runner.seed_scene`) at each ``--flames`` count. Each row
 times :meth:`silkflame_warp.kernels.TiledStepper.step` alone (its launch and the clock's; no
-non-finite check; flames in turn where :func:`~silkflame_warp.kernels.tiled.default_turns` takes them), ``--runs`` timed runs of ``--calls`` calls after a warm-up, each run between
+non-finite check; flames in turn where :func:`~silkflame_warp.kernels.tiled.default_turns` takes
+them), ``--runs`` timed runs of ``--calls`` calls after a warm-up, each run between
 device synchronisations. The default block size (:func:`~silkflame_warp.kernels.tiled.default_block_dim`)
 is marked. The per-frame roofline fraction (48 B per point and frame over the measured copy
 bandwidth) is given for one frame per call only: with more, the state stays on chip in between.
