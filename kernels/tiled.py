@@ -155,7 +155,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                         p = lane + c * lanes
                         ok = p < n_points
                         wp.tile_scatter_masked(states, 0, wp.where(ok, p, 0), pack_state(px[c], pv[c]), ok)
-                else:
+                else:  # lane by lane: register tiles loaded in this loop would cost 118 registers, not 64 (sm_90)
                     for first in range(0, n_points, lanes):
                         p = first + lane
                         ok = p < n_points
@@ -223,11 +223,16 @@ the registers the prefetch holds cost more than it hides (bench/NOTES.md; NVIDIA
 flames, against one flame a block: 1.25x at 10 steps a call, 1.04x at 50, 0.99x at 100)."""
 
 
+def _block_slots(device) -> int:
+    """Blocks the device's multiprocessors hold at once, at most 32 each."""
+    return 32 * device.sm_count
+
+
 def default_turns(n_flames: int, block_dim: int, device) -> int:
     """Flames a block steps in turn, the next one's points loading into its lanes' registers while
     it steps one: :data:`TURNS` for one-warp blocks on CUDA with flames enough for every
     multiprocessor's 32 block slots that many times over, else 1 (no prefetch)."""
-    if device.is_cuda and block_dim == 32 and n_flames >= TURNS * 32 * device.sm_count:
+    if device.is_cuda and block_dim == 32 and n_flames >= TURNS * _block_slots(device):
         return TURNS
     return 1
 
@@ -236,7 +241,7 @@ def default_block_dim(n_points: int, n_flames: int, device) -> int:
     """Lanes per block: while the flames leave multiprocessors idle, one per point (rounded up to whole
     warps of 32, at most 256) to finish each step soonest; once they fill every multiprocessor's 32
     block slots, one warp, whose barriers cost least."""
-    if device.is_cuda and n_flames >= 32 * device.sm_count:
+    if device.is_cuda and n_flames >= _block_slots(device):
         return 32
     return min(256, -(-n_points // 32) * 32)
 
