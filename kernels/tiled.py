@@ -216,11 +216,12 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
 TURNS = 8
 """Flames a prefetching block steps one after another (:func:`default_turns`)."""
 
-TURNS_MAX_STEPS = 50
-"""The most steps a call may have for its blocks to prefetch. Moving a flame's state in and out of
-the chip takes about as long as 19 of its steps, so hiding that pays in short calls; in long ones
-the registers the prefetch holds cost more than it hides (bench/NOTES.md; NVIDIA H100, a million
-flames, against one flame a block: 1.25x at 10 steps a call, 1.04x at 50, 0.99x at 100)."""
+TURNS_MAX_STEPS = 6
+"""The most steps a call may have for its blocks to take flames in turn. Moving a flame's state in
+and out of the chip costs about as much as a step, so hiding it pays in short calls; in longer ones
+the prefetch's registers (124 against 64: half the warps a multiprocessor) cost more than it hides
+(bench/NOTES.md; NVIDIA H200, a million flames, 8 in turn against one flame a block: 1.16x at one
+step a call, 1.05x at 4, 1.01x at 6, 0.995x at 8, 0.98x at 10, 0.94x at 50)."""
 
 
 def _block_slots(device) -> int:
