@@ -26,6 +26,12 @@ DEVICE_BYTES_PER_FLAME = 128
 the offset (vec3d) and the first non-finite step (int64), rounded up."""
 HOST_BYTES_PER_POINT = 36
 """Host memory per point for reading frames back: float32 positions and their float64 world sum."""
+DIRECT_READ_BYTES = 512 * 1024
+"""On CUDA, the largest read-back whose kernel writes straight into host memory; a larger one is
+written on the device in slices of :data:`STAGING_BYTES` and each slice copied by the copy engine
+(NVIDIA H100: 28 against 36 us at 169 KiB, but 170 against 24 ms at 1.2 GiB; bench/NOTES.md)."""
+STAGING_BYTES = 64 * 1024 * 1024
+"""The device buffer a large read-back is written through, slice by slice."""
 
 
 def available_bytes(device=None) -> int | None:
@@ -84,7 +90,9 @@ def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat
     on_device, on_host = simulator_bytes(n_flames, n_points, forces, heat)
     what = f"simulating {n_flames:,} flames of {n_points:,} points"
     if device.is_cuda:
-        _refuse_if_short(on_device, available_bytes(device), what, f"{device.alias} device")
+        positions = n_flames * n_points * 12  # the world positions' read-back, staged beyond DIRECT_READ_BYTES
+        staging = min(positions, STAGING_BYTES) if positions > DIRECT_READ_BYTES else 0
+        _refuse_if_short(on_device + staging, available_bytes(device), what, f"{device.alias} device")
         check_host_memory(on_host, what)
     else:
         check_host_memory(on_device + on_host, what)

@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import STEPPERS, world_positions
-from .memory import check_memory, host_visible
+from .memory import DIRECT_READ_BYTES, STAGING_BYTES, check_memory, host_visible
 from .model import Model, State
 from .params import Collider, FlameParams, ParamError, check_int
 from .scene import Scene
@@ -26,14 +26,6 @@ GRAPHS_KEPT = 8
 MAX_STEPS_PER_CALL = 2**31 - 1
 """The most integration steps one stepper call is given: the kernels count them in 32 bits.
 :meth:`Simulator.step` advances larger counts in calls of whole frames, at most this many steps each."""
-
-DIRECT_READ_BYTES = 512 * 1024
-"""On CUDA, the largest read-back whose kernel writes straight into host memory; a larger one is
-written on the device in slices of :data:`STAGING_BYTES` and each slice copied by the copy engine
-(NVIDIA H100: 28 against 36 us at 169 KiB, but 170 against 24 ms at 1.2 GiB; bench/NOTES.md)."""
-
-STAGING_BYTES = 64 * 1024 * 1024
-"""The device buffer a large read-back is written through, slice by slice."""
 
 log = logging.getLogger("silkflame_warp")
 
@@ -394,7 +386,7 @@ class Simulator:
         On CUDA each read-back is one replay of a graph, captured at the first read of ``name``, into
         pinned host memory kept for ``name``: a copy of ``array``; or ``fill``'s kernels writing
         straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy) up to
-        :data:`DIRECT_READ_BYTES`, beyond that into a device buffer of :data:`STAGING_BYTES`, a
+        :data:`~.memory.DIRECT_READ_BYTES`, beyond that into a device buffer of :data:`~.memory.STAGING_BYTES`, a
         slice of rows at a time, each slice then copied. The device having caught up, every earlier
         non-finite failure is raised here (:class:`SimulationError`).
         """

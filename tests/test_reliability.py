@@ -471,3 +471,23 @@ def test_a_scene_too_large_for_memory_is_refused_before_allocating(monkeypatch):
         Simulator(scene, device="cpu")
     monkeypatch.setattr(memory, "available_bytes", lambda device=None: 10**8)
     Simulator(scene, device="cpu").step(1)
+
+
+def test_the_device_memory_check_counts_the_read_back_staging_buffer(monkeypatch):
+    """On CUDA a large read of world positions goes through a device buffer (memory.STAGING_BYTES):
+    a scene that leaves too little free for it is refused, one whose read is direct is not."""
+    import types
+
+    import silkflame_warp.memory as memory
+
+    gpu = types.SimpleNamespace(is_cuda=True, alias="cuda:0")
+    for flames, staged in ((400, False), (10**5, True)):  # 0.5 MB of positions read directly; 120 MB staged
+        on_device, _ = memory.simulator_bytes(flames, 100, forces=False, heat=False)
+        staging = min(flames * 100 * 12, memory.STAGING_BYTES) if staged else 0
+        assert (flames * 100 * 12 > memory.DIRECT_READ_BYTES) == staged
+        free = {"device": on_device + staging}
+        monkeypatch.setattr(memory, "available_bytes", lambda device=None: free["device"] if device else 10**12)
+        memory.check_memory(flames, 100, gpu, forces=False, heat=False)  # exactly enough
+        free["device"] -= 1
+        with pytest.raises(ParamError, match="of cuda:0 device memory"):
+            memory.check_memory(flames, 100, gpu, forces=False, heat=False)
