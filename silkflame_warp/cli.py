@@ -340,11 +340,15 @@ def _cmd_blender_import(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {args.file} imported into Blender, with its lights keyed and its frame rate")
 
 
+VARIANT_NAMES = ("reference", "fused", "tiled")
+"""The step variants' names (:data:`silkflame_warp.simulator.VARIANTS`, which a test holds them to),
+spelt out so that parsing the command line, ``--help`` and ``--version`` included, imports no Warp."""
+
+
 def _parser() -> argparse.ArgumentParser:
     import argparse
 
     from . import __version__
-    from .simulator import VARIANTS
 
     class OneLineErrors(argparse.ArgumentParser):
         """Usage errors in one line, as every other error of the command line (its subcommands too)."""
@@ -363,7 +367,7 @@ def _parser() -> argparse.ArgumentParser:
     device = argparse.ArgumentParser(add_help=False)
     device.add_argument("--device", help="cpu, cuda or cuda:N (default: CUDA if present, else cpu)")
     variant = argparse.ArgumentParser(add_help=False)
-    variant.add_argument("--variant", choices=("auto", *VARIANTS), default="auto",
+    variant.add_argument("--variant", choices=("auto", *VARIANT_NAMES), default="auto",
                          help="step implementation (default auto: tiled on CUDA, fused on the CPU, reference for "
                               "scenes with heat or colliders)")
 

@@ -21,6 +21,19 @@ def test_help_lists_commands(tmp_path):
     assert "run" in result.stdout and "simulate a scene" in result.stdout
 
 
+
+def test_parsing_imports_no_warp_and_offers_every_variant():
+    """``--help`` and ``--version`` stay fast: the parser names the variants without importing Warp."""
+    from silkflame_warp.simulator import VARIANTS
+
+    code = ("import sys; from silkflame_warp.cli import _parser; p = _parser(); "
+            "p.parse_args(['run', 'torch', '--variant', 'tiled']); print('warp' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60).stdout.strip() == "False"
+    from silkflame_warp.cli import VARIANT_NAMES
+
+    assert VARIANT_NAMES == VARIANTS
+
 def test_run_writes_frames_equal_to_the_api(tmp_path):
     result = silkflame(tmp_path, "run", "variety", "--frames", "60", "--device", "cpu", "--out", "out/v.npz")
     assert result.returncode == 0, result.stderr
