@@ -12,7 +12,8 @@ import warp as wp
 
 from .params import ParamError
 
-__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes"]
+__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes",
+           "staging_bytes"]
 
 DEVICE_BYTES_PER_POINT = 24
 """State per point on the device: position and velocity (2 x 12 bytes); a variant that uses a force
@@ -79,6 +80,12 @@ def simulator_bytes(n_flames: int, n_points: int, forces: bool = True, heat: boo
     return points * per_point + n_flames * DEVICE_BYTES_PER_FLAME, points * HOST_BYTES_PER_POINT
 
 
+def staging_bytes(read_bytes: int) -> int:
+    """Device bytes a CUDA read-back of ``read_bytes`` is written through: none up to
+    :data:`DIRECT_READ_BYTES` (written straight into host memory), else up to :data:`STAGING_BYTES`."""
+    return 0 if read_bytes <= DIRECT_READ_BYTES else min(read_bytes, STAGING_BYTES)
+
+
 def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat: bool = True) -> None:
     """Refuse, before allocating, a simulator the device (and the host, to read frames back) cannot hold.
 
@@ -90,8 +97,7 @@ def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat
     on_device, on_host = simulator_bytes(n_flames, n_points, forces, heat)
     what = f"simulating {n_flames:,} flames of {n_points:,} points"
     if device.is_cuda:
-        positions = n_flames * n_points * 12  # the world positions' read-back, staged beyond DIRECT_READ_BYTES
-        staging = min(positions, STAGING_BYTES) if positions > DIRECT_READ_BYTES else 0
+        staging = staging_bytes(n_flames * n_points * 12)  # the world positions' read-back
         _refuse_if_short(on_device + staging, available_bytes(device), what, f"{device.alias} device")
         check_host_memory(on_host, what)
     else:

@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import STEPPERS, world_positions
-from .memory import DIRECT_READ_BYTES, STAGING_BYTES, check_memory, host_visible
+from .memory import check_memory, host_visible, staging_bytes
 from .model import Model, State
 from .params import Collider, FlameParams, ParamError, check_int
 from .scene import Scene
@@ -385,9 +385,9 @@ class Simulator:
 
         On CUDA each read-back is one replay of a graph, captured at the first read of ``name``, into
         pinned host memory kept for ``name``: a copy of ``array``; or ``fill``'s kernels writing
-        straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy) up to
-        :data:`~.memory.DIRECT_READ_BYTES`, beyond that into a device buffer of :data:`~.memory.STAGING_BYTES`, a
-        slice of rows at a time, each slice then copied. The device having caught up, every earlier
+        straight into that memory (:func:`~silkflame_warp.memory.host_visible`: no copy) or, for a
+        large read, into a device buffer (:func:`~silkflame_warp.memory.staging_bytes`) a slice of
+        rows at a time, each slice then copied. The device having caught up, every earlier
         non-finite failure is raised here (:class:`SimulationError`).
         """
         if self.device.is_cpu:
@@ -395,8 +395,8 @@ class Simulator:
         if name not in self._readers:
             out, host = host_visible(array.shape, array.dtype, self.device)
             rows, row_bytes = array.shape[0], array.capacity // array.shape[0]
-            staged = fill is not None and array.capacity > DIRECT_READ_BYTES
-            staging = wp.empty((max(1, STAGING_BYTES // row_bytes), *array.shape[1:]), dtype=array.dtype,
+            staged = staging_bytes(array.capacity) if fill is not None else 0
+            staging = wp.empty((max(1, staged // row_bytes), *array.shape[1:]), dtype=array.dtype,
                                device=self.device) if staged else None
             with wp.ScopedCapture(device=self.device) as capture:
                 if fill is None:

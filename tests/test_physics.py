@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology, simulator
+from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology, memory
 from silkflame_warp.kernels import launch_eval_spring_forces
 from silkflame_warp.simulator import VARIANTS
 from silkflame_warp.stability import max_stable_dt
@@ -292,8 +292,8 @@ def test_a_large_read_back_is_staged_in_slices_alike(monkeypatch):
         sim.step(37)
     expected = direct.positions()  # 8 flames of 100 points: written straight into host memory
     assert direct._readers["world"][2] is None
-    monkeypatch.setattr(simulator, "DIRECT_READ_BYTES", 0)
-    monkeypatch.setattr(simulator, "STAGING_BYTES", 3 * staged.model.n_points * 12)
+    monkeypatch.setattr(memory, "DIRECT_READ_BYTES", 0)
+    monkeypatch.setattr(memory, "STAGING_BYTES", 3 * staged.model.n_points * 12)
     np.testing.assert_array_equal(staged.positions(), expected)
     assert len(staged._readers["world"][2]) == 3
     local = staged.positions(local=True)
