@@ -20,8 +20,8 @@ def segment_param(p: wp.vec3, a: wp.vec3, ab: wp.vec3) -> float:
 def collide_points(
     # Model:
     point_free: wp.array(dtype=float),
-    offsets: wp.array(dtype=wp.vec3d),
     # Data in:
+    base_in: wp.array(dtype=wp.vec3d),
     collider_a_in: wp.array(dtype=wp.vec3d),
     collider_b_in: wp.array(dtype=wp.vec3d),
     collider_radius_in: wp.array(dtype=float),
@@ -35,8 +35,8 @@ def collide_points(
     """Move every free point that is inside a collider to its surface, with inelastic contact.
 
     One thread per (flame, point). A collider is the set of points within ``radius`` of the
-    segment a..b (a sphere has a = b), given in world space in float64; the flame's offset is
-    subtracted in float64 before the result is rounded to the flame's float32 local frame. For
+    segment a..b (a sphere has a = b), given in world space in float64; the flame's base translation
+    (``base_in``: its offset, plus its motion's path at the step's end) is subtracted in float64 before the result is rounded to the flame's float32 local frame. For
     each collider in turn, a point at distance d < r from its closest segment point q moves to
     q + r n (n the unit vector from q to the point, +Y when the point is on the segment). Its
     velocity relative to the collider's surface there (the ends' velocities interpolated)
@@ -48,7 +48,7 @@ def collide_points(
         return
     pos = x_out[flame, p]
     vel = v_out[flame, p]
-    origin = offsets[flame]
+    origin = base_in[flame]
     mu = friction_in[flame]
     for c in range(collider_a_in.shape[0]):
         a = wp.vec3(collider_a_in[c] - origin)
@@ -88,7 +88,7 @@ def launch_collide_points(model, state, control) -> None:
         dim=(model.n_flames, model.n_points),
         inputs=[
             model.point_free,
-            model.offsets_device,
+            control.base,
             control.collider_a,
             control.collider_b,
             control.collider_radius,

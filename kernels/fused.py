@@ -29,15 +29,18 @@ from itertools import pairwise
 
 import warp as wp
 
-from .integrate import FlameInputs, StepOutputs, flame_inputs, load_flame, step_outputs, step_point, wind_is_on
+from .direct import Curves, base_pose, directed_flame
+from .integrate import (FlameInputs, StepOutputs, flame_inputs, load_flame, step_moving_point, step_outputs, step_point,
+                        wind_is_on)
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
 
 @functools.cache
-def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...]) -> wp.Kernel:
+def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], directed: bool = False) -> wp.Kernel:
     """The fused step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
-    ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`); compiled once per grid."""
+    ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`); compiled once per grid, and
+    once more ``directed``: with moving bases, curves and drag (:mod:`.direct`), read at every step."""
     n_points = width * height
     n_offsets = len(offsets)
     offsets_m = offsets_matrix(offsets)
@@ -47,9 +50,11 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         n_steps: int,
         # Model:
         point_free: wp.array(dtype=float),
+        rest_points: wp.array(dtype=wp.vec3),
         dt: wp.float64,
         # Data in:
         flames_in: FlameInputs,
+        curves_in: Curves,
         clock_in: wp.array(dtype=wp.int64),
         # Data out:
         f_out: wp.array2d(dtype=wp.vec3),
@@ -65,7 +70,9 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         x <- x + dt v, with the wind gated by :func:`~.integrate.wind_is_on`, recording the step if
         its new position is not finite; a pinned one keeps its position with zero velocity. The
         clock is only read: the caller advances it by ``n_steps`` afterwards
-        (:func:`~.integrate.advance_clock`).
+        (:func:`~.integrate.advance_clock`). Directed, each step reads the flame's parameters at its
+        middle and its base's pose at its end (:func:`~.direct.directed_flame`, :func:`~.direct.base_pose`),
+        and every point takes :func:`~.integrate.step_moving_point`.
         """
         flame = wp.tid()
         xf = state_out.x[flame]
@@ -75,10 +82,19 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         h = float(dt)
         props = load_flame(flames_in, flame)
         gain = h * props.inv_mass
+        path, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+        if wp.static(directed):
+            path, turn = base_pose(curves_in, flame, wp.float64(start) * dt)
         for p in range(n_points):
             ff[p] = wp.vec3(0.0)
         for i in range(n_steps):
             step = start + wp.int64(i)
+            if wp.static(directed):
+                props = directed_flame(flames_in, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                gain = h * props.inv_mass
+                end, turn = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
+                shift = wp.vec3(end - path)
+                path = end
             windy = wind_is_on(step, dt, props.phase, props.on, props.off)
             for row in range(height):
                 for col in range(width):
@@ -96,8 +112,14 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                             force = force + pull
                             ff[b] = ff[b] - pull
                     ff[p] = wp.vec3(0.0)  # for the next step
-                    pos, vel = step_point(point_free[p] != 0.0, pos, vel, force, props.buoyancy, windy, props.push,
-                                          gain, h, True, state_out.first_nonfinite, state_out.failed, flame, step)
+                    if wp.static(directed):
+                        pos, vel = step_moving_point(point_free[p] != 0.0, pos, vel, force, props, windy, gain, h,
+                                                     shift, rest_points[p], turn, True, state_out.first_nonfinite,
+                                                     state_out.failed, flame, step)
+                    else:
+                        pos, vel = step_point(point_free[p] != 0.0, pos, vel, force, props.buoyancy, windy,
+                                              props.push, gain, h, True, state_out.first_nonfinite, state_out.failed,
+                                              flame, step)
                     vf[p] = vel
                     xf[p] = pos
 
@@ -128,8 +150,8 @@ class FusedStepper(RecordedStepper):
         return covers_plain_model_only(cls.name, scene)
 
     @classmethod
-    def step_kernel(cls, topology) -> wp.Kernel:
-        return step_flames(*topology.grid)
+    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
+        return step_flames(*topology.grid, directed)
 
     @classmethod
     def speed_rank(cls, device) -> int:
@@ -140,10 +162,11 @@ class FusedStepper(RecordedStepper):
         n = model.n_flames
         workers = 1 if model.device.is_cuda else max(1, min(n, workers or os.cpu_count() or 1))
         bounds = [n * i // workers for i in range(workers + 1)]
-        kernel = self.step_kernel(model.topology)
+        kernel = self.step_kernel(model.topology, control.directed)
         self._use([
             wp.launch(kernel, dim=hi - lo,
-                      inputs=[0, model.point_free, wp.float64(dt), flame_inputs(control, lo, hi), state.clock],
+                      inputs=[0, model.point_free, model.rest_points, wp.float64(dt), flame_inputs(control, lo, hi),
+                              control.curves_slice(lo, hi), state.clock],
                       outputs=[state.f[lo:hi], step_outputs(state, lo, hi)], device=model.device, record_cmd=True)
             for lo, hi in pairwise(bounds) if hi > lo
         ])

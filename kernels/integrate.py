@@ -39,6 +39,8 @@ class FlameInputs:
     wind_on: wp.array(dtype=float)  # seconds
     wind_off: wp.array(dtype=float)  # seconds
     phase: wp.array(dtype=float)  # seconds
+    drag: wp.array(dtype=float)  # N s/m, against the point's velocity relative to the air
+    air: wp.array(dtype=wp.vec3)  # m/s, world
 
 
 FLAME_FIELDS = tuple(FlameInputs.vars)
@@ -69,6 +71,8 @@ class Flame:
     on: float
     off: float
     phase: float
+    drag: float
+    air: wp.vec3
 
 
 @wp.func
@@ -84,6 +88,8 @@ def load_flame(flames: FlameInputs, flame: int) -> Flame:
     out.on = flames.wind_on[flame]
     out.off = flames.wind_off[flame]
     out.phase = flames.phase[flame]
+    out.drag = flames.drag[flame]
+    out.air = flames.air[flame]
     return out
 
 
@@ -124,14 +130,46 @@ def step_point(free: bool, pos: wp.vec3, vel: wp.vec3, force: wp.vec3, lift: flo
     return pos, vel
 
 
+@wp.func
+def pinned_point(rest: wp.vec3, turn: wp.quat, pos: wp.vec3, shift: wp.vec3, h: float):
+    """A pinned point at the end of a step of a moving base (:mod:`.direct`): at its rest position ``rest``
+    turned by the base's rotation ``turn``, relative to the base's translation, which moved by ``shift``
+    over the step; its velocity is what took it there from ``pos``. Returns ``(position, velocity)``."""
+    new = wp.quat_rotate(turn, rest)
+    return new, (new - pos + shift) / h
+
+
+@wp.func
+def step_moving_point(free: bool, pos: wp.vec3, vel: wp.vec3, force: wp.vec3, me: Flame, windy: bool, gain: float,
+                      h: float, shift: wp.vec3, rest: wp.vec3, turn: wp.quat, check: bool,
+                      first_nonfinite: wp.array(dtype=wp.int64), failed: wp.array(dtype=wp.int32), flame: int,
+                      step: wp.int64):
+    """:func:`step_point` on a moving base, with air drag: a pinned point takes :func:`pinned_point`; a free
+    one feels ``-drag (v - air)`` beside its other forces and moves by its velocity less the base's move
+    ``shift`` (its position is relative to the base). Returns the new ``(position, velocity)``."""
+    if not free:
+        return pinned_point(rest, turn, pos, shift, h)
+    force = force - (vel - me.air) * me.drag
+    pos, vel = advance_point(pos, vel, force, me.buoyancy, windy, me.push, gain, h)
+    pos = pos - shift
+    if check and not wp.isfinite(pos):
+        wp.atomic_min(first_nonfinite, flame, step)
+        failed[0] = 1
+    return pos, vel
+
+
 @wp.kernel
 def integrate_points(
     # Model:
     point_free: wp.array(dtype=float),
+    rest_points: wp.array(dtype=wp.vec3),
     heated: int,
+    directed: int,
     dt: wp.float64,
     # Data in:
     flames_in: FlameInputs,
+    shift_in: wp.array(dtype=wp.vec3),
+    turn_in: wp.array(dtype=wp.quat),
     heat_gain_in: wp.array(dtype=float),
     heat_base_in: wp.array(dtype=float),
     f_in: wp.array2d(dtype=wp.vec3),
@@ -150,6 +188,10 @@ def integrate_points(
     ``buoyancy * (1 + heat_gain * T / heat_base)``, T its temperature: hotter points rise faster.
     Without it the buoyancy is used as it is (and the heat arrays are not read), so the plain
     model's arithmetic is untouched.
+
+    With ``directed`` nonzero (moving bases, curves or drag: :mod:`.direct`) a point takes
+    :func:`step_moving_point`, with its base's move over the step and rotation at its end from
+    ``shift_in`` and ``turn_in``; without it those are not read.
     """
     flame, p = wp.tid()
     step = clock_in[0]
@@ -159,9 +201,16 @@ def integrate_points(
         lift = lift * (1.0 + heat_gain_in[flame] * temperature_in[flame, p] / heat_base_in[flame])
     h = float(dt)
     windy = wind_is_on(step, dt, me.phase, me.on, me.off)
-    pos, vel = step_point(point_free[p] != 0.0, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift,
-                          windy, me.push, h * me.inv_mass, h, True, state_out.first_nonfinite, state_out.failed, flame,
-                          step)
+    free = point_free[p] != 0.0
+    if directed != 0:
+        me.buoyancy = lift
+        pos, vel = step_moving_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], me, windy,
+                                     h * me.inv_mass, h, shift_in[flame], rest_points[p], turn_in[flame], True,
+                                     state_out.first_nonfinite, state_out.failed, flame, step)
+    else:
+        pos, vel = step_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift, windy,
+                              me.push, h * me.inv_mass, h, True, state_out.first_nonfinite, state_out.failed, flame,
+                              step)
     state_out.v[flame, p] = vel
     state_out.x[flame, p] = pos
 
@@ -170,18 +219,22 @@ def integrate_points(
 def set_rest_pose(
     # Model:
     rest_points: wp.array(dtype=wp.vec3),
+    # Data in:
+    turn_in: wp.array(dtype=wp.quat),
     # Data out:
     x_out: wp.array2d(dtype=wp.vec3),
 ):
-    """Put every flame's points at the cloth's rest pose (one thread per (flame, point))."""
+    """Put every flame's points at the cloth's rest pose turned by its base's rotation (one thread per
+    (flame, point)); the identity leaves the rest pose exact."""
     flame, p = wp.tid()
-    x_out[flame, p] = rest_points[p]
+    x_out[flame, p] = wp.quat_rotate(turn_in[flame], rest_points[p])
 
 
-def launch_set_rest_pose(model, state) -> None:
-    """Put ``state.x`` at the rest pose, on the device (no per-flame copy crosses from the host)."""
-    wp.launch(set_rest_pose, dim=(model.n_flames, model.n_points), inputs=[model.rest_points], outputs=[state.x],
-              device=model.device)
+def launch_set_rest_pose(model, state, control) -> None:
+    """Put ``state.x`` at the rest pose of each flame's base as it is now (``control.turn``), on the device
+    (no per-flame copy crosses from the host)."""
+    wp.launch(set_rest_pose, dim=(model.n_flames, model.n_points), inputs=[model.rest_points, control.turn],
+              outputs=[state.x], device=model.device)
 
 
 @wp.kernel
@@ -208,8 +261,9 @@ def launch_integrate_points(model, state, control, dt: float) -> None:
     wp.launch(
         integrate_points,
         dim=(model.n_flames, model.n_points),
-        inputs=[model.point_free, int(model.heat), wp.float64(dt), control.flames, control.heat_gain,
-                control.heat_base, state.f, state.temperature, state.clock],
+        inputs=[model.point_free, model.rest_points, int(model.heat), int(control.directed), wp.float64(dt),
+                control.flames, control.shift, control.turn, control.heat_gain, control.heat_base, state.f,
+                state.temperature, state.clock],
         outputs=[step_outputs(state)],
         device=model.device,
     )

@@ -23,6 +23,7 @@ from typing import ClassVar
 import warp as wp
 
 from .collide import collide_points, launch_collide_points
+from .direct import apply_control, launch_apply_control
 from .heat import launch_update_heat, update_heat
 from .integrate import advance_clock, integrate_points, launch_advance_clock, launch_integrate_points
 from .springs import eval_spring_forces, launch_eval_spring_forces
@@ -74,8 +75,9 @@ class Stepper:
         return 0
 
     @classmethod
-    def kernels(cls, topology) -> list[wp.Kernel]:
-        """The kernels this variant launches for a cloth of ``topology`` (to compile them ahead)."""
+    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
+        """The kernels this variant launches for a cloth of ``topology`` (to compile them ahead), ``directed``:
+        with moving bases, curves or drag (:mod:`.direct`)."""
         raise NotImplementedError
 
     def step(self, n_steps: int) -> None:
@@ -96,13 +98,13 @@ class RecordedStepper(Stepper):
     capturable = True
 
     @classmethod
-    def step_kernel(cls, topology) -> wp.Kernel:
-        """The many-step kernel for a cloth of ``topology``."""
+    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
+        """The many-step kernel for a cloth of ``topology``, ``directed`` or not."""
         raise NotImplementedError
 
     @classmethod
-    def kernels(cls, topology) -> list[wp.Kernel]:
-        return [cls.step_kernel(topology), advance_clock]
+    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
+        return [cls.step_kernel(topology, directed), advance_clock]
 
     def _use(self, launches: list) -> None:
         self._launches = launches
@@ -137,7 +139,7 @@ def covers_plain_model_only(name: str, scene) -> str | None:
 class ReferenceStepper(Stepper):
     """The reference variant: every model feature, a few launches per step.
 
-    A step zeroes the forces, evaluates every spring of every flame in one launch (per edge,
+    A step (moving bases, curves or drag: first :func:`~.direct.apply_control`) zeroes the forces, evaluates every spring of every flame in one launch (per edge,
     atomic adds), integrates every point of every flame in another, then (when the scene has
     them) resolves collider contact and updates temperatures, and advances the clock. On CUDA
     the steps of a frame are captured once as a graph and replayed. Colliders are placed by the
@@ -153,8 +155,9 @@ class ReferenceStepper(Stepper):
         self._graph = None
 
     @classmethod
-    def kernels(cls, topology) -> list[wp.Kernel]:
-        return [eval_spring_forces, integrate_points, collide_points, update_heat, advance_clock]
+    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
+        return [eval_spring_forces, integrate_points, collide_points, update_heat, advance_clock,
+                *([apply_control] if directed else [])]
 
     def step(self, n_steps: int) -> None:
         """Advance every flame by ``n_steps`` steps, frame by frame, and the clock with them."""
@@ -174,6 +177,8 @@ class ReferenceStepper(Stepper):
     def _steps(self, n: int) -> None:
         model, state, control = self.model, self.state, self.control
         for _ in range(n):
+            if control.directed:
+                launch_apply_control(model, state, control, self.dt)
             state.f.zero_()
             launch_eval_spring_forces(model, state, control)
             launch_integrate_points(model, state, control, self.dt)

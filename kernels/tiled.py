@@ -47,7 +47,8 @@ from typing import Any
 
 import warp as wp
 
-from .integrate import Flame, FlameInputs, load_flame, step_point, wind_is_on
+from .direct import Curves, base_pose, directed_flame
+from .integrate import Flame, FlameInputs, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -166,10 +167,14 @@ def _flame_parts(n_points: int) -> tuple:
 
 
 @functools.cache
-def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], turns: int = 1) -> wp.Kernel:
+def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], turns: int = 1,
+                      directed: bool = False) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`), a block stepping ``turns``
-    flames in turn; compiled once per grid and ``turns``.
+    flames in turn; compiled once per grid, ``turns`` and ``directed``: with moving bases, curves and
+    drag (:mod:`.direct`), each step reading the flame's parameters at its middle and its base's pose at
+    its end, every lane alike, and its points taking :func:`~.integrate.step_moving_point` and
+    :func:`~.integrate.pinned_point`.
 
     The kernel advances ``turns`` consecutive flames, one after another, by ``n_steps`` steps each, steps
     ``clock_in[0]`` onwards (the caller then advances the clock: :func:`~.integrate.advance_clock`);
@@ -196,9 +201,11 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         n_steps: int,
         # Model:
         point_free: wp.array(dtype=float),
+        rest_points: wp.array(dtype=wp.vec3),
         dt: wp.float64,
         # Data in:
         flames_in: FlameInputs,
+        curves_in: Curves,
         clock_in: wp.array(dtype=wp.int64),
         # Data out:
         x_out: wp.array2d(dtype=wp.vec3),
@@ -246,11 +253,23 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     pv[c] = v_out[flame + 1, q]
             props = load_flame(flames_in, flame)
             gain = h * props.inv_mass
+            path, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+            if wp.static(directed):
+                path, spin = base_pose(curves_in, flame, wp.float64(start) * dt)
             for i in range(n_steps):
                 step = start + wp.int64(i)
-                if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
-                    gate_wind(gates, step, dt, props, lane, lanes)
-                windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
+                windy = False
+                if wp.static(directed):  # every lane alike: the flame's parameters, gate and pose for this step
+                    props = directed_flame(flames_in, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                    gain = h * props.inv_mass
+                    windy = wind_is_on(step, dt, props.phase, props.on, props.off)
+                    end, spin = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
+                    shift = wp.vec3(end - path)
+                    path = end
+                else:
+                    if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
+                        gate_wind(gates, step, dt, props, lane, lanes)
+                    windy = wp.tile_extract(gates, i % GATE_STEPS) != 0
                 old = i % 2
                 for first in range(0, n_points, lanes):
                     p = first + lane
@@ -259,11 +278,19 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     pos, vel = read_point(states, old, q)
                     bits = wp.tile_extract(links, q)
                     if (bits & free_bit) == 0:
-                        vel = wp.vec3(0.0)
+                        if wp.static(directed):
+                            pos, vel = pinned_point(rest_points[q], spin, pos, shift, h)
+                        else:
+                            vel = wp.vec3(0.0)
                     else:
                         force = spring_sum(states, old, q, bits, pos, vel, props)
-                        pos, vel = step_point(True, pos, vel, force, props.buoyancy, windy, props.push, gain, h, ok,
-                                              first_nonfinite_out, failed_out, flame, step)
+                        if wp.static(directed):
+                            pos, vel = step_moving_point(True, pos, vel, force, props, windy, gain, h, shift,
+                                                         rest_points[q], spin, ok, first_nonfinite_out, failed_out,
+                                                         flame, step)
+                        else:
+                            pos, vel = step_point(True, pos, vel, force, props.buoyancy, windy, props.push, gain, h,
+                                                  ok, first_nonfinite_out, failed_out, flame, step)
                     wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
             store_flame(states, n_steps % 2, x_out, v_out, flame, lane, lanes)
 
@@ -344,12 +371,12 @@ class TiledStepper(RecordedStepper):
         return plain
 
     @classmethod
-    def step_kernel(cls, topology) -> wp.Kernel:
-        return step_flames_tiled(*topology.grid)
+    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
+        return step_flames_tiled(*topology.grid, 1, directed)
 
     @classmethod
-    def kernels(cls, topology) -> list[wp.Kernel]:
-        return [*super().kernels(topology), step_flames_tiled(*topology.grid, TURNS)]
+    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
+        return [*super().kernels(topology, directed), step_flames_tiled(*topology.grid, TURNS, directed)]
 
     @classmethod
     def speed_rank(cls, device) -> int:
@@ -363,8 +390,9 @@ class TiledStepper(RecordedStepper):
 
         def record(turns: int):
             return wp.launch_tiled(
-                step_flames_tiled(*model.topology.grid, turns), dim=[-(-model.n_flames // turns)],
-                inputs=[0, model.point_free, wp.float64(dt), control.flames, state.clock],
+                step_flames_tiled(*model.topology.grid, turns, control.directed), dim=[-(-model.n_flames // turns)],
+                inputs=[0, model.point_free, model.rest_points, wp.float64(dt), control.flames, control.curves,
+                        state.clock],
                 outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim,
                 device=model.device, record_cmd=True)
 

@@ -7,8 +7,9 @@ Two kinds of parameters:
 * :class:`Cloth` fixes the topology every flame of a scene shares (grid size, point spacing, which
   spring families exist). Changing it means building a new scene.
 * :class:`FlameParams` holds the dynamics. Each field is a scalar, applied to every flame, or an
-  array with one entry per flame (for ``wind``, shape ``(n_flames, 3)``). These can change between
-  frames of a running simulation (:meth:`silkflame_warp.Simulator.set_params`).
+  array with one entry per flame (for ``wind``, shape ``(n_flames, 3)``), or keyed over time: a
+  :class:`Curve` for every flame or a list of one per flame. These can change between frames of a
+  running simulation (:meth:`silkflame_warp.Simulator.set_params`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["COLLIDER_TYPES", "INTERPOLATIONS", "MAX_CLOTH_POINTS", "Cloth", "Collider", "Curve", "FlameParams",
-           "ParamError", "broadcast_params", "check_int", "check_real"]
+           "Motion", "ParamError", "broadcast_params", "check_int", "check_real"]
 
 
 MAX_CLOTH_POINTS = 2**22
@@ -152,6 +153,14 @@ class FlameParams:
         cooling_height: Extra cooling per metre of height above the base, 1/(s m), >= 0.
         heat_gain: How much heat adds to buoyancy: a point at the base temperature feels
             ``buoyancy * (1 + heat_gain)``, a cold one ``buoyancy``; >= 0.
+        drag: Air drag on every point, N s/m, >= 0: a force ``-drag (v - air)``, v the point's world
+            velocity. What makes a carried flame trail; 0 (the default) is exactly the model without it.
+        air: The air's velocity, world m/s, a 3-vector: what drag pulls toward.
+
+    Any field can also be a :class:`Curve` (keyed over time, the same for every flame) or a list of
+    one curve per flame. Its value at time 0 is the field's value where a single number is read
+    (the heat model's starting temperatures, :attr:`silkflame_warp.Simulator.params`); the steps
+    read it at every step's time, on the device. Every key is checked as a value of the field.
     """
 
     stiffness: Any = 100.0
@@ -171,6 +180,8 @@ class FlameParams:
     cooling: Any = 0.6
     cooling_height: Any = 0.05
     heat_gain: Any = 0.5
+    drag: Any = 0.0
+    air: Any = (0.0, 0.0, 0.0)
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -198,13 +209,51 @@ class FlameParams:
         Raises:
             ParamError: A value is missing, non-finite, of the wrong shape or out of range.
         """
-        out = {name: _resolve_field(name, getattr(self, name), n_flames, cloth) for name in self.field_names()}
+        out = {name: _resolve_field(name, _at_start(getattr(self, name), name, n_flames, cloth), n_flames, cloth)
+               for name in self.field_names()}
         bad = np.flatnonzero(out["wind_on"] + out["wind_off"] <= 0.0)
         if bad.size:
             raise ParamError(
                 f"wind_on + wind_off = 0 for flame {bad[0]}: the wind period must be > 0 seconds"
             )
         return broadcast_params(out, n_flames) if broadcast else out
+
+    def curves(self) -> dict[str, Curve | tuple[Curve, ...]]:
+        """The fields keyed over time: name to its :class:`Curve`, or to a tuple of one per flame."""
+        return {name: value for name in self.field_names()
+                if isinstance(value := _as_curves(getattr(self, name)), Curve)
+                or isinstance(value, tuple) and value and isinstance(value[0], Curve)}
+
+
+def _as_curves(value: Any) -> Any:
+    """A field's value, with a list of curves (one per flame) as a tuple; other values as given."""
+    if isinstance(value, (list, tuple)) and value and all(isinstance(c, Curve) for c in value):
+        return tuple(value)
+    return value
+
+
+def _at_start(value: Any, name: str, n_flames: int, cloth: Cloth) -> Any:
+    """A field's value at time 0: a curve's (or each flame's curve's) first value, every key of it checked
+    as a value of the field; other values as given."""
+    value = _as_curves(value)
+    keyed = isinstance(value, Curve) or isinstance(value, tuple) and bool(value) and isinstance(value[0], Curve)
+    if not keyed:
+        return value
+    curves = (value,) if isinstance(value, Curve) else value
+    if isinstance(value, tuple) and len(value) != n_flames:
+        raise ParamError(f"{name}: {len(value)} curves; give one curve for every flame or one per flame ({n_flames})")
+    width = 3 if name in VECTOR_FIELDS else None
+    for curve in dict.fromkeys(curves):
+        if (curve.values.shape[1:] or None) != ((width,) if width else None):
+            raise ParamError(f"{name}: a curve of {'3-vectors' if width else 'numbers'}, not of values shaped "
+                             f"{curve.values.shape[1:]}")
+        for t, key in zip(curve.times, curve.values):
+            try:
+                _resolve_field(name, key, 1, cloth)
+            except ParamError as e:
+                raise ParamError(f"{e} (the key at t = {t:g} s)") from None
+    start = np.array([c(0.0) for c in curves])
+    return start[0] if isinstance(value, Curve) else start
 
 
 def broadcast_params(values: dict[str, np.ndarray], n_flames: int) -> dict[str, np.ndarray]:
@@ -241,8 +290,10 @@ _RANGES: dict[str, tuple[float, bool]] = {
     "cooling": (0.0, True),
     "cooling_height": (0.0, True),
     "heat_gain": (0.0, True),
+    "drag": (0.0, True),
+    "air": (-math.inf, True),
 }
-VECTOR_FIELDS = frozenset({"wind"})
+VECTOR_FIELDS = frozenset({"wind", "air"})
 
 
 def _is_real(value: Any) -> bool:
@@ -441,6 +492,40 @@ def _flat_numbers(key: Any) -> list[float] | None:
                 return None
             out.append(float(x))
     return out
+
+
+MOTION_INTERPOLATIONS = ("linear", "smooth")
+"""How a :class:`Motion` runs between its keys: ``"smooth"`` is C1 through them."""
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """A flame base's motion over time, on top of its offset and rest orientation: a translation and a
+    rotation about the base's centre, each keyed as a collider's path is.
+
+    Attributes:
+        path: ``[t, dx, dy, dz]`` keys (seconds, metres) or a :class:`Curve` of 3-vectors: the base's
+            translation from the flame's offset. None: it stays at its offset.
+        rotate: ``[t, rx, ry, rz]`` keys (seconds, degrees: Euler XYZ, about world X, then Y, then Z,
+            as USD's ``rotateXYZ``) or such a :class:`Curve`: the base's rotation, applied after its rest
+            orientation. The angles are interpolated one by one, so a key of 180 after one of 0 turns
+            half round. None: it keeps its rest orientation.
+        interp: ``"linear"`` or ``"smooth"`` (:data:`INTERPOLATIONS`), for keys given as lists.
+    """
+
+    path: Any = None
+    rotate: Any = None
+    interp: str = "linear"
+
+    def __post_init__(self) -> None:
+        if self.interp not in MOTION_INTERPOLATIONS:
+            raise ParamError(f"interp = {self.interp!r}: must be one of {', '.join(map(repr, MOTION_INTERPOLATIONS))}")
+        for name in ("path", "rotate"):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, Curve):
+                object.__setattr__(self, name, Curve.parse(name, value, width=3, interp=self.interp))
+            elif value is not None and value.values.shape[1:] != (3,):
+                raise ParamError(f"{name}: a curve of 3-vectors, not of values shaped {value.values.shape[1:]}")
 
 
 COLLIDER_TYPES = ("sphere", "capsule")

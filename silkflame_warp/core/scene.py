@@ -19,11 +19,19 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     flames = 144
     separation = 12.0            # metres between neighbouring flames
     # offsets = [[0, 0, 0], [12, 0, 0]]
+    orient = [0.0, 0.0, 0.0]     # rest orientation, Euler XYZ degrees: one for all, one per flame,
+                                 # or { min = [...], max = [...] } random per flame, from the seed
+
+    [motion]                     # every flame's base, on top of its offset and orient (silkflame_warp.Motion)
+    path = [[0.0, 0, 0, 0], [1.5, 8, 2, 0], [3.0, 0, 0, 0]]   # t (s), dx, dy, dz (m)
+    rotate = [[0.0, 0, 0, 0], [3.0, 0, 180, 0]]                  # t (s), rx, ry, rz (degrees, XYZ)
+    interp = "smooth"            # linear | smooth (C1 through the keys)
 
     [params]                     # silkflame_warp.FlameParams fields; each value is one of:
-    stiffness = 100.0            #   a scalar (a 3-list for wind) for every flame,
+    stiffness = 100.0            #   a scalar (a 3-list for wind and air) for every flame,
     mass = [9.0, 10.0, 11.0]     #   a list with one value per flame,
-    phase = { min = 0.0, max = 6.0 }   # or uniform random per flame, from the seed.
+    phase = { min = 0.0, max = 6.0 }   # uniform random per flame, from the seed,
+    wind = { keys = [[0, 0, 0, 0], [2, 0, 0, -10]], interp = "smooth" }  # or keyed over time
 
     [look]                       # how flames are drawn and exported
     textures = [0, 3, 5]         # flame texture per flame (0..7), one for all, or omitted: random
@@ -56,7 +64,8 @@ from typing import Any
 import numpy as np
 
 from .memory import check_host_memory
-from .params import VECTOR_FIELDS, Cloth, Collider, FlameParams, ParamError, broadcast_params, check_int, check_real
+from .params import (VECTOR_FIELDS, Cloth, Collider, Curve, FlameParams, Motion, ParamError, _numbers, broadcast_params,
+                     check_int, check_real)
 from .stability import check_stability
 from .topology import Topology
 
@@ -70,6 +79,12 @@ class Scene:
     Attributes:
         offsets: ``(n_flames, 3)`` world position of each flame's base centre, metres. Flames
             stand in their local XY plane, facing +Z, Y up.
+        orient: ``(n_flames, 3)`` rest orientation of each flame's base, Euler XYZ degrees (about X,
+            then Y, then Z, as USD's ``rotateXYZ``): one triple for all, one per flame, or None for
+            upright. Buoyancy stays along world +Y, so a tilted flame still rises.
+        motion: How the flames' bases move (:class:`~silkflame_warp.Motion`), on top of their offsets
+            and orientations: one for every flame, a list of one per flame (None for a still one), or
+            None: still.
         params: Per-flame dynamics.
         cloth: The cloth grid every flame shares.
         frame_dt: Seconds per frame, > 0. Default 0.01, the original program's 10 ms timer.
@@ -110,6 +125,8 @@ class Scene:
     lights: bool = True
     light_intensity: float = 10.0
     ground: bool = False
+    orient: Any = None
+    motion: Any = None
     _resolved: InitVar[dict | None] = None  # the params already resolved for these flames (broadcast or not)
 
     def __post_init__(self, _resolved: dict | None = None) -> None:
@@ -131,9 +148,11 @@ class Scene:
             raise ParamError(f"colliders = {self.colliders!r}: must be a list of Collider")
         self.colliders = tuple(colliders)
         self.textures = _resolve_textures(self.textures, self.n_flames, self.seed)
+        self.orient = np.zeros((self.n_flames, 3)) if self.orient is None else _check_orient(self.orient, self.n_flames)
+        self.motion = _check_motion(self.motion, self.n_flames)
         # a field given as one value is checked as that value; per-flame arrays wait for validated_params()
         resolved = self.params.resolve(self.n_flames, self.cloth, False) if _resolved is None else _resolved
-        self._validated = (self._validation_key(), self._check_params(resolved), None)
+        self._validated = (self._validation_key(), self._check_params(resolved, self.params), None)
 
     @property
     def n_flames(self) -> int:
@@ -154,7 +173,8 @@ class Scene:
         Raises:
             ParamError: A value is out of range or makes the time step unstable.
         """
-        return broadcast_params(self._check_params(params.resolve(self.n_flames, self.cloth, False)), self.n_flames)
+        return broadcast_params(self._check_params(params.resolve(self.n_flames, self.cloth, False), params),
+                                self.n_flames)
 
     def validated_params(self) -> dict[str, np.ndarray]:
         """This scene's own :attr:`params` resolved per flame, as validated when it was made.
@@ -174,16 +194,36 @@ class Scene:
         (params, *rest), checked, per_flame = self._validated
         key = self._validation_key()
         if params is not key[0] or tuple(rest) != key[1:]:
-            return key, self._check_params(self.params.resolve(self.n_flames, self.cloth, False)), None
+            return key, self._check_params(self.params.resolve(self.n_flames, self.cloth, False), self.params), None
         return key, checked, per_flame
+
+    def curves(self) -> dict[str, Curve | tuple]:
+        """Everything keyed over time, by what it drives: the parameters keyed in :attr:`params`
+        (:meth:`FlameParams.curves`), and the bases' ``path`` and ``rotate`` from :attr:`motion`. Each is a
+        :class:`~silkflame_warp.Curve` for every flame or a tuple of one per flame (None: none)."""
+        out = self.params.curves()
+        if isinstance(self.motion, Motion):
+            out.update({name: c for name in ("path", "rotate") if (c := getattr(self.motion, name)) is not None})
+        elif self.motion is not None:
+            for name in ("path", "rotate"):
+                own = tuple(None if m is None else getattr(m, name) for m in self.motion)
+                if any(c is not None for c in own):
+                    out[name] = own
+        return out
+
+    @property
+    def directed(self) -> bool:
+        """Whether anything of the flames changes over time beyond the plain model: a moving base, a keyed
+        parameter, or air drag (the step kernels that handle these run only then)."""
+        return bool(self.curves()) or bool(np.any(self._checked()[1]["drag"]))
 
     def _validation_key(self) -> tuple:
         return self.params, self.cloth, self.frame_dt, self.substeps, self.heat, len(self.offsets)
 
-    def _check_params(self, resolved: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """The scene's checks of resolved params (broadcast or not): time step stability, and the heat
-        update's rate."""
-        check_stability(Topology.build(self.cloth), resolved, self.sim_dt, self.substeps)
+    def _check_params(self, resolved: dict[str, np.ndarray], params: FlameParams) -> dict[str, np.ndarray]:
+        """The scene's checks of ``params``, resolved (broadcast or not): time step stability over all time,
+        and the heat update's rate."""
+        check_stability(Topology.build(self.cloth), resolved, self.sim_dt, self.substeps, params.curves())
         if self.heat:
             rate = resolved["heat_rise"] + resolved["cooling"]
             bad = np.flatnonzero(rate * self.sim_dt > 1.0)
@@ -224,8 +264,8 @@ class Scene:
     def slice(self, start: int, stop: int) -> Scene:
         """Flames ``start .. stop - 1`` as a scene of their own.
 
-        The slice keeps those flames' offsets, per-flame parameters (resolved, so random values
-        stay as drawn) and textures, and everything the flames share: cloth, clock, look and
+        The slice keeps those flames' offsets, orientations, motions, per-flame parameters (resolved,
+        so random values stay as drawn; curves as they are) and textures, and everything the flames share: cloth, clock, look and
         colliders. Flames are independent, so simulating the slice gives exactly those flames
         of the whole scene.
 
@@ -239,8 +279,12 @@ class Scene:
         _, checked, _ = self._validated = self._checked()
         part = broadcast_params({name: values[start:stop] if len(values) == n else values
                                  for name, values in checked.items()}, stop - start)
-        return dataclasses.replace(self, offsets=self.offsets[start:stop], params=FlameParams(**part),
-                                   textures=self.textures[start:stop], _resolved=part)
+        keyed = {name: curve[start:stop] if isinstance(curve, tuple) else curve
+                 for name, curve in self.params.curves().items()}
+        motion = self.motion[start:stop] if isinstance(self.motion, tuple) else self.motion
+        return dataclasses.replace(self, offsets=self.offsets[start:stop], params=FlameParams(**{**part, **keyed}),
+                                   textures=self.textures[start:stop], orient=self.orient[start:stop], motion=motion,
+                                   _resolved=part)
 
     @classmethod
     def load(cls, source: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
@@ -373,10 +417,32 @@ def _check_offsets(value: Any, where: str) -> np.ndarray:
 
 # the scene file's keys, in file order (scene_keys documents them in this order)
 _SCALAR_KEYS = ("frames", "frame_dt", "substeps", "seed", "heat")
-_TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "params", "look", "colliders")
-_LAYOUT_KEYS = ("flames", "separation", "offsets")
+_TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "motion", "params", "look", "colliders")
+_LAYOUT_KEYS = ("flames", "separation", "offsets", "orient")
+_MOTION_KEYS = tuple(f.name for f in dataclasses.fields(Motion))
 _LOOK_KEYS = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground")
 _COLLIDER_KEYS = tuple(f.name for f in dataclasses.fields(Collider))
+
+
+def _check_orient(value: Any, n_flames: int) -> np.ndarray:
+    """``(n_flames, 3)`` float64 Euler angles, degrees: one triple for every flame or one per flame."""
+    arr = _numbers(value)
+    if arr.shape == (3,):
+        arr = np.broadcast_to(arr, (n_flames, 3)).copy()
+    if arr.shape != (n_flames, 3) or not np.isfinite(arr).all():
+        raise ParamError(f"layout.orient = {value!r}: must be three finite angles (degrees, XYZ) for every flame, "
+                         f"or {n_flames} such triples")
+    return arr
+
+
+def _check_motion(value: Any, n_flames: int) -> Motion | tuple | None:
+    """A :class:`Motion` for every flame, a tuple of one (or None) per flame, or None."""
+    if value is None or isinstance(value, Motion):
+        return value
+    if isinstance(value, (list, tuple)) and len(value) == n_flames and all(m is None or isinstance(m, Motion)
+                                                                            for m in value):
+        return tuple(value) if any(m is not None for m in value) else None
+    raise ParamError(f"motion = {value!r}: must be a Motion, a list of {n_flames} (a Motion or None each), or None")
 
 
 def _resolve_textures(textures: Any, n_flames: int, seed: int) -> np.ndarray:
@@ -425,6 +491,15 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
         offsets = grid_offsets(layout.get("flames", 1), layout.get("separation"), cloth)
 
     seed = check_int("seed", data.get("seed", 0), 0)
+    orient = layout.get("orient")
+    if isinstance(orient, dict):
+        orient = _random_range("layout.orient", orient, (len(offsets), 3), np.random.default_rng([seed, 1000]))
+    motion = None
+    if "motion" in data:
+        try:
+            motion = Motion(**_check_keys(data["motion"], _MOTION_KEYS, "motion"))
+        except ParamError as e:
+            raise ParamError(f"motion.{e}") from None
     names = FlameParams.field_names()
     table = _check_keys(data.get("params", {}), set(names), "params")
     values = {
@@ -440,7 +515,7 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
     kwargs.update(_check_keys(data.get("look", {}), _LOOK_KEYS, "look"))
     kwargs["colliders"] = _colliders(data.get("colliders", []))
     return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", default_name)),
-                 _resolved=resolved, **kwargs)
+                 orient=orient, motion=motion, _resolved=resolved, **kwargs)
 
 
 def _colliders(tables: Any) -> list[Collider]:
@@ -458,18 +533,26 @@ def _colliders(tables: Any) -> list[Collider]:
 
 
 def _per_flame_value(key: str, value: Any, n_flames: int, rng: np.random.Generator) -> Any:
-    """A scene-file value as FlameParams takes it; ``{min, max}`` tables become random arrays."""
+    """A scene-file value as FlameParams takes it; ``{min, max}`` tables become random arrays, ``{keys, interp}``
+    tables curves."""
     if not isinstance(value, dict):
         return value
-    _check_keys(value, {"min", "max"}, f"params.{key}")
+    vector = key in VECTOR_FIELDS
+    if "keys" in value:
+        return Curve.parse(f"params.{key}", value, width=3 if vector else None)
+    return _random_range(f"params.{key}", value, (n_flames, 3) if vector else (n_flames,), rng)
+
+
+def _random_range(where: str, value: dict, shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """Values of ``shape`` drawn uniformly from a ``{min, max}`` table (``where`` names it in messages)."""
+    _check_keys(value, {"min", "max"}, where)
     if set(value) != {"min", "max"}:
-        raise ParamError(f"params.{key}: a random range needs both min and max")
-    shape = (n_flames, 3) if key in VECTOR_FIELDS else (n_flames,)
+        raise ParamError(f"{where}: a random range needs both min and max")
     try:
         lo, hi = (np.broadcast_to(np.asarray(value[k], dtype=np.float64), shape[1:]) for k in ("min", "max"))
     except (TypeError, ValueError):
-        raise ParamError(f"params.{key}: min and max must be {'3-vectors' if shape[1:] else 'numbers'}") from None
+        raise ParamError(f"{where}: min and max must be {'3-vectors' if shape[1:] else 'numbers'}") from None
     if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo <= hi).all()):
-        raise ParamError(f"params.{key}: range min = {value['min']!r}, max = {value['max']!r} "
+        raise ParamError(f"{where}: range min = {value['min']!r}, max = {value['max']!r} "
                          "must be finite with min <= max")
     return rng.uniform(lo, hi, size=shape)

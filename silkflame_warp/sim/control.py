@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..core.params import Collider, ParamError, check_int
+from ..core.params import Collider, Curve, ParamError, check_int, check_real
+from ..core.transforms import euler_xyz, quat_multiply
 from ..kernels import flame_inputs
+from ..kernels.direct import INTERP_CODES, SLOT, Curves
 
 __all__ = ["Control"]
 
@@ -31,23 +33,22 @@ def _stack(geometry) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class Control:
     """Every input of a batch of flames that changes while they run, on the device.
 
-    Two kinds today, each written between frames by the host:
+    Three kinds:
 
     * the per-flame parameter values in effect (:attr:`values`, live edits through
       :meth:`set_values`) and their device arrays, which every step reads (through :attr:`flames`
       and the arrays themselves);
+    * everything keyed over time (:attr:`curves`): parameter curves and the flames' base motion,
+      with each flame's rest orientation. The steps evaluate them on the device at every step's
+      time (:mod:`silkflame_warp.kernels.direct`), so a call of many frames is still one launch and a
+      captured graph keeps replaying; :meth:`move_bases` keys the next frame's pose live;
     * the colliders' poses: before each frame :meth:`place_colliders` puts every collider where it
       is at the frame's end (a keyed one from its path, another where :meth:`move_collider` last
       put it) and gives its ends the velocity that takes over the frame.
 
-    Every device array is written in place, never reallocated, so the launches the steppers record
-    and the CUDA graphs the simulator captures stay valid.
-
-    What comes next belongs here too, evaluated on the device inside the recorded step so that a
-    captured graph keeps replaying: flame base transforms (a pose per flame and its keys, read at
-    each substep's time from ``state.clock`` by the step kernels, which move the pinned row with it)
-    and keyframed parameter curves (per-flame keys beside the arrays they drive, evaluated at each
-    substep's time where :func:`~silkflame_warp.kernels.integrate.load_flame` now reads a constant).
+    Every device array is written in place, so the launches the steppers record and the CUDA graphs
+    the simulator captures stay valid, except the curve table when a change needs other room for its
+    keys: :attr:`layout` then counts up, and the simulator records its steps again.
 
     Args:
         model: The flames' :class:`~.model.Model` (its device, batch, cloth and heat switch).
@@ -56,6 +57,8 @@ class Control:
             divided by it.
         values: The per-flame parameter values to start with, validated and resolved by the scene
             (:meth:`~silkflame_warp.Scene.validated_params`).
+        curves: What is keyed over time, by what it drives (:meth:`~silkflame_warp.Scene.curves`).
+        orient: ``(n_flames, 3)`` rest orientation of each base, Euler XYZ degrees (None: upright).
 
     Attributes:
         device: The Warp device holding the arrays.
@@ -79,18 +82,31 @@ class Control:
         collider_radius: ``(n_colliders,)`` float32 radii, metres.
         collider_va, collider_vb: ``(n_colliders,)`` vec3 world velocities of the ends over the
             coming frame, m/s.
+        drag: ``(n_flames,)`` float32 air drag, N s/m; air: ``(n_flames,)`` vec3 air velocity, m/s.
+        curves: The curve table the directed steps read (:class:`~silkflame_warp.kernels.direct.Curves`).
+        turn: ``(n_flames,)`` quat, each base's rotation (after a reset, and for the reference variant
+            at the end of each step: it writes this, ``shift`` and ``base`` as it goes).
+        shift: ``(n_flames,)`` vec3, each base's move over the last step, metres.
+        base: ``(n_flames,)`` vec3d, each base's world translation: its offset plus its motion's path.
+        directed: Whether the steps must evaluate curves, moving bases or drag.
+        layout: Counts the curve table's reallocations.
     """
 
-    def __init__(self, model, colliders: tuple[Collider, ...], frame_dt: float, values: dict[str, np.ndarray]):
+    def __init__(self, model, colliders: tuple[Collider, ...], frame_dt: float, values: dict[str, np.ndarray],
+                 curves: dict | None = None, orient: np.ndarray | None = None):
         self.device = model.device
         self._topology, self._heat = model.topology, model.heat
         n = model.n_flames
         with wp.ScopedDevice(self.device):
             self.stiffness = wp.empty(n, dtype=wp.vec3)
             self.rest_length = wp.empty(n, dtype=wp.vec3)
-            for name in ("damping", "inv_mass", "buoyancy", "wind_on", "wind_off", "phase", "friction"):
+            for name in ("damping", "inv_mass", "buoyancy", "wind_on", "wind_off", "phase", "friction", "drag"):
                 setattr(self, name, wp.empty(n, dtype=float))
             self.wind = wp.empty(n, dtype=wp.vec3)
+            self.air = wp.empty(n, dtype=wp.vec3)
+            self.turn = wp.empty(n, dtype=wp.quat)
+            self.shift = wp.zeros(n, dtype=wp.vec3)
+            self.base = wp.array(model.offsets, dtype=wp.vec3d)
             for name in HEAT_FIELDS:
                 setattr(self, name, wp.empty(n if model.heat else 0, dtype=float))
             self.n_colliders = c = len(colliders)
@@ -102,6 +118,11 @@ class Control:
         self.flames = flame_inputs(self)
         self.values: dict[str, np.ndarray] = {}
         self.set_values(values)
+        self.n_flames, self.offsets = n, model.offsets
+        self._orient = euler_xyz(np.zeros((n, 3)) if orient is None else orient)
+        self.layout, self.curves, self._packed = 0, Curves(), None
+        self.set_curves(curves or {})
+        self.reset_bases()
         self._colliders, self._frame_dt = tuple(colliders), float(frame_dt)
         self._collider_base = [(*(np.array(e) for e in c.ends), float(c.radius)) for c in self._colliders]
         self.reset_colliders()
@@ -115,11 +136,149 @@ class Control:
                                        axis=1))
         self.rest_length.assign(self._topology.rest_lengths(values["rest_length"]))
         self.inv_mass.assign(1.0 / values["mass"])
-        for name in ("damping", "buoyancy", "wind", "wind_on", "wind_off", "phase", "friction"):
+        for name in ("damping", "buoyancy", "wind", "wind_on", "wind_off", "phase", "friction", "drag", "air"):
             getattr(self, name).assign(values[name])
         for name in HEAT_FIELDS if self._heat else ():
             getattr(self, name).assign(values[name])
         self.values = values
+
+    @property
+    def keyed(self) -> dict:
+        """What is keyed over time now, by what it drives (as :meth:`set_curves` takes it; a copy)."""
+        return dict(self._curves)
+
+    @property
+    def directed(self) -> bool:
+        """Whether the steps must evaluate curves, moving bases or drag (:mod:`~silkflame_warp.kernels.direct`)."""
+        return bool(self._curves) or bool(self.values["drag"].any())
+
+    # --- curves and bases ----------------------------------------------------------------------
+
+    def set_curves(self, curves: dict) -> None:
+        """Key these over time, by what they drive (:data:`~silkflame_warp.kernels.direct.SLOTS`): each a
+        :class:`~silkflame_warp.Curve` for every flame or a tuple of one (or None) per flame. What is not
+        named is not keyed. The bases take their pose at the current time (:meth:`reset_bases`)."""
+        self._curves = {name: curves[name] for name in SLOT if name in curves}
+        self._pack()
+
+    def _curve_lists(self) -> list[list[tuple[int, Curve]]] | list[tuple[int, Curve]]:
+        """The curves of each flame as ``(slot, curve)``: one list for every flame when none is per flame."""
+        shared = [(SLOT[n], c) for n, c in self._curves.items() if isinstance(c, Curve)]
+        own = [(SLOT[n], c) for n, c in self._curves.items() if isinstance(c, tuple)]
+        if not own:
+            return shared
+        return [shared + [(slot, c[f]) for slot, c in own if c[f] is not None] for f in range(self.n_flames)]
+
+    def _pack(self) -> None:
+        """The curve table on the device, from :attr:`_curves`: written in place when its shape is the same,
+        else reallocated (and :attr:`layout` counts up)."""
+        lists = self._curve_lists()
+        per_flame = bool(lists) and isinstance(lists[0], list)
+        table: dict[int, int] = {}  # id(curve) -> its row: flames that share a curve share its keys
+        rows: list[tuple[int, Curve]] = []
+        for slot, curve in (item for items in (lists if per_flame else [lists]) for item in items):
+            if id(curve) not in table:
+                table[id(curve)] = len(rows)
+                rows.append((slot, curve))
+        if per_flame:
+            counts = np.array([len(items) for items in lists], dtype=np.int32)
+            first = (np.cumsum(counts) - counts).astype(np.int32)
+            order = np.array([table[id(c)] for items in lists for _, c in items], dtype=np.int64)
+        else:
+            counts = np.full(self.n_flames, len(rows), np.int32)
+            first = np.zeros(self.n_flames, np.int32)
+            order = np.arange(len(rows), dtype=np.int64)
+        n_keys = np.array([len(c.times) for _, c in rows], dtype=np.int32)
+        key_first = (np.cumsum(n_keys) - n_keys).astype(np.int32)
+        values, slopes = [], []
+        for slot, curve in rows:
+            scale = np.pi / 180.0 if slot == SLOT["rotate"] else 1.0
+            for array, out in ((curve.values, values), (curve.slopes(), slopes)):
+                wide = np.zeros((len(curve.times), 3))
+                wide[:, : (array.shape[1] if array.ndim == 2 else 1)] = array.reshape(len(curve.times), -1) * scale
+                out.append(wide)
+        host = dict(
+            flame_range=(np.stack([first, counts], axis=1), wp.vec2i),
+            slot=(np.array([rows[i][0] for i in order], np.int32), wp.int32),
+            interp=(np.array([INTERP_CODES[rows[i][1].interp] for i in order], np.int32), wp.int32),
+            key_range=(np.stack([key_first, n_keys], axis=1)[order], wp.vec2i),
+            key_t=(np.concatenate([c.times for _, c in rows]) if rows else np.zeros(0), wp.float64),
+            key_v=(np.concatenate(values) if rows else np.zeros((0, 3)), wp.vec3d),
+            key_m=(np.concatenate(slopes) if rows else np.zeros((0, 3)), wp.vec3d),
+            orient=(self._orient.astype(np.float32), wp.quat),
+        )
+        shapes = {name: a.shape for name, (a, _) in host.items()}
+        if self._packed != shapes:
+            for name, (array, dtype) in host.items():
+                setattr(self.curves, name, wp.array(array, dtype=dtype, device=self.device))
+            self._packed = shapes
+            self.layout += 1
+        else:
+            for name, (array, _) in host.items():
+                getattr(self.curves, name).assign(array)
+
+    def curves_slice(self, lo: int, hi: int) -> Curves:
+        """The curve table of flames ``lo`` to ``hi``: views of the per-flame arrays, the rest shared."""
+        out = Curves()
+        for name in Curves.vars:
+            array = getattr(self.curves, name)
+            setattr(out, name, array[lo:hi] if name in ("flame_range", "orient") else array)
+        return out
+
+    def base_poses(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Every flame's base at time ``t``, world space: ``(translation, rotation)``, ``(n_flames, 3)`` float64
+        metres (its offset plus its motion's path) and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z,
+        w)`` (its motion's rotation after its rest orientation), evaluated on the host as the steps do."""
+        path, rotate = (self._at(name, t) for name in ("path", "rotate"))
+        return self.offsets + path, quat_multiply(euler_xyz(rotate), self._orient)
+
+    def _at(self, name: str, t: float) -> np.ndarray:
+        """``(n_flames, 3)`` float64 value at ``t`` of the curve(s) keying ``name`` (zeros where none)."""
+        curve = self._curves.get(name)
+        if isinstance(curve, Curve):
+            return np.broadcast_to(curve(t), (self.n_flames, 3))
+        out = np.zeros((self.n_flames, 3))
+        for f, c in enumerate(curve or ()):
+            if c is not None:
+                out[f] = c(t)
+        return out
+
+    def reset_bases(self, t: float = 0.0) -> None:
+        """Write every base's pose at time ``t`` into :attr:`turn` and :attr:`base` (and no move into
+        :attr:`shift`): where the rest pose is laid out (:meth:`~.model.Model.reset_state`)."""
+        translation, rotation = self.base_poses(t)
+        self.turn.assign(rotation.astype(np.float32))
+        self.base.assign(translation)
+        self.shift.zero_()
+
+    def move_bases(self, t: float, frame_dt: float, translation, rotation=None, flames=None) -> None:
+        """Key the bases of ``flames`` (default: all) to reach ``translation`` (world, metres) and ``rotation``
+        (Euler XYZ degrees; None keeps each one's) at ``t + frame_dt``, from where they are at ``t``, along a
+        line; every other base holds its pose. The keyed motion of every base is then replaced by these keys.
+
+        Raises:
+            ParamError: Flames out of range, or values not of their shape or not finite.
+        """
+        n = self.n_flames
+        chosen = np.arange(n) if flames is None else np.asarray(flames)
+        if chosen.dtype.kind not in "iu" or chosen.ndim != 1 or (chosen.size and not (0 <= chosen.min() <= chosen.max() < n)):
+            raise ParamError(f"flames = {flames!r}: must be flame indices 0..{n - 1}")
+        path_now, rotate_now = self._at("path", t), self._at("rotate", t)
+        path_next, rotate_next = path_now.copy(), rotate_now.copy()
+        for name, value, out, base in (("translation", translation, path_next, self.offsets),
+                                       ("rotation", rotation, rotate_next, None)):
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=np.float64) if np.asarray(value).dtype.kind in "iuf" else None
+            if arr is None or arr.shape not in ((3,), (len(chosen), 3)) or not np.isfinite(arr).all():
+                raise ParamError(f"{name} = {value!r}: must be three finite numbers, or one triple per flame moved "
+                                 f"({len(chosen)})")
+            out[chosen] = arr - (base[chosen] if base is not None else 0.0)
+        times = (t, t + check_real("frame_dt", frame_dt, 0.0, lower_open=True))
+        self._curves["path"], self._curves["rotate"] = (
+            tuple(Curve(times, np.stack([now[f], nxt[f]])) for f in range(n))
+            for now, nxt in ((path_now, path_next), (rotate_now, rotate_next)))
+        self._pack()
 
     # --- colliders -----------------------------------------------------------------------------
 

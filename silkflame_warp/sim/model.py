@@ -1,9 +1,10 @@
 """Static device data of a batch of flames: :class:`Model`.
 
 Batch layout: every flame shares one cloth topology, so per-point arrays are 2-D,
-``(n_flames, n_points)``, and per-flame arrays are 1-D, ``(n_flames,)``. Positions are kept in
-each flame's local frame; ``offsets`` place flames in the world only on output, so a flame's
-float32 precision does not depend on where the layout puts it.
+``(n_flames, n_points)``, and per-flame arrays are 1-D, ``(n_flames,)``. Positions are kept
+relative to each flame's base, in world axes; the base's translation (its offset, plus its
+motion's path) places it in the world only on output, so a flame's float32 precision does not
+depend on where the layout puts it or how far it is carried.
 """
 
 from __future__ import annotations
@@ -85,8 +86,9 @@ class Model:
 
     def reset_state(self, state: State, control) -> None:
         """Put ``state`` back at rest and its clock at zero, in place: every flame at the cloth's rest
-        pose, velocities zero, the base row at ``control``'s base temperature and the rest cold."""
-        launch_set_rest_pose(self, state)
+        pose turned as ``control`` has its base now (:meth:`~.control.Control.reset_bases`), velocities
+        zero, the base row at ``control``'s base temperature and the rest cold."""
+        launch_set_rest_pose(self, state, control)
         state.v.zero_()
         state.f.zero_()
         if self.heat:

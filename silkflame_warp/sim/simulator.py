@@ -13,6 +13,7 @@ import warp as wp
 from ..core.memory import check_memory
 from ..core.params import FlameParams, ParamError, check_int
 from ..core.scene import Scene
+from ..core.transforms import quat_conjugate, quat_rotate
 from ..kernels import STEPPERS, world_positions
 from .control import Control
 from .model import Model
@@ -142,13 +143,20 @@ class Simulator:
         self.scene = scene
         check_memory(scene.n_flames, scene.cloth.n_points, self.device, forces=stepper.uses_forces, heat=scene.heat)
         self.model = Model(scene, self.device)
-        self.control = Control(self.model, scene.colliders, scene.frame_dt, scene.validated_params())
+        self.control = Control(self.model, scene.colliders, scene.frame_dt, scene.validated_params(), scene.curves(),
+                               scene.orient)
         self.state: State = self.model.state(self.control, forces=stepper.uses_forces)
         self.frame = 0
-        self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
         self._readers: dict[str, ReadBack] = {}  # CUDA: each read-back by name
-        self._stepper = stepper(self.model, self.state, self.control, scene.sim_dt,
-                                before_frame=lambda k: self.control.place_colliders(self.frame + k))
+        self._record()
+
+    def _record(self) -> None:
+        """Make the stepper for the control as it is (directed or not, its curve table), and forget the graphs
+        of the last one."""
+        self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
+        self._recorded = (self.control.layout, self.control.directed)
+        self._stepper = STEPPERS[self.variant](self.model, self.state, self.control, self.scene.sim_dt,
+                                               before_frame=lambda k: self.control.place_colliders(self.frame + k))
 
     variant: str
     """The step implementation in use: one of :data:`VARIANTS`."""
@@ -176,15 +184,20 @@ class Simulator:
 
     @property
     def params(self) -> FlameParams:
-        """The parameters in effect, each as a per-flame array (copies; edit through set_params)."""
-        return FlameParams(**{name: value.copy() for name, value in self.control.values.items()})
+        """The parameters in effect, each as a per-flame array (copies; edit through set_params), or as its
+        curve(s) where it is keyed over time."""
+        keyed = {name: c for name, c in self.control.keyed.items() if name in FlameParams.field_names()}
+        return FlameParams(**{name: value.copy() for name, value in self.control.values.items()}, **keyed)
 
     def set_params(self, **changes) -> None:
         """Change any :class:`FlameParams` fields; they take effect from the next frame.
 
-        Each value is a scalar for every flame or an array with one entry per flame. Nothing is
-        rebuilt: the device arrays are updated in place. Validation happens before anything is
-        written, so a rejected change leaves the running parameters as they were.
+        Each value is a scalar for every flame or an array with one entry per flame, or keyed over time:
+        a :class:`~silkflame_warp.Curve` or a list of one per flame, read at the simulation's time
+        (:attr:`time`). Nothing is rebuilt for values: the device arrays are updated in place (a curve
+        that needs other room for its keys, or drag turned on or off, records the steps again).
+        Validation happens before anything is written, so a rejected change leaves the running
+        parameters as they were.
 
         Raises:
             ParamError: An unknown field, an out-of-range value, or an unstable time step.
@@ -192,7 +205,37 @@ class Simulator:
         unknown = sorted(set(changes) - set(FlameParams.field_names()))
         if unknown:
             raise ParamError(f"unknown parameter {unknown[0]!r}; allowed: {', '.join(FlameParams.field_names())}")
-        self.control.set_values(self.scene.resolve_params(dataclasses.replace(self.params, **changes)))
+        params = dataclasses.replace(self.params, **changes)
+        values = self.scene.resolve_params(params)
+        self.control.set_values(values)
+        bases = {name: c for name, c in self.control.keyed.items() if name not in FlameParams.field_names()}
+        self.control.set_curves({**params.curves(), **bases})
+
+    def move_bases(self, translation, rotation=None, flames=None) -> None:
+        """Carry the bases of ``flames`` (default: every flame) to a pose at the end of the next frame.
+
+        Over that frame each base moves along a line from where it is, and turns evenly (its Euler
+        angles one by one), so its pinned row moves kinematically at every substep and the free points
+        follow through their springs; with :attr:`FlameParams.drag` on, they trail. The other flames
+        hold their poses. The scene's keyed motion (:attr:`~silkflame_warp.Scene.motion`) gives way to
+        these poses until :meth:`reset`.
+
+        Args:
+            translation: World position of each moved base, metres: a triple for all, or one per flame.
+            rotation: Euler XYZ degrees of each moved base (its whole rotation, the rest orientation
+                included only through what you pass), or None to keep each one's motion rotation.
+            flames: Indices of the flames to move, or None for all.
+
+        Raises:
+            ParamError: Indices out of range, or values not of their shape or not finite.
+        """
+        self.control.move_bases(self.time, self.scene.frame_dt, translation, rotation, flames)
+
+    def base_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every flame's base now (at :attr:`time`), world space: ``(translation, rotation)``, ``(n_flames, 3)``
+        float64 metres and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z, w)``. A point of
+        :meth:`positions` ``(local=True)`` ``p`` is at ``translation + rotate(rotation, p)`` in the world."""
+        return self.control.base_poses(self.time)
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of ``scene.substeps`` integration steps each.
@@ -209,6 +252,8 @@ class Simulator:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
         """
         frames = check_int("frames", frames, 0)
+        if self._recorded != (self.control.layout, self.control.directed):
+            self._record()
         if self.device.is_cuda:
             self._check_finite()  # earlier calls' failures, as far as the device has got
         per_frame = self.scene.substeps
@@ -258,14 +303,20 @@ class Simulator:
         scene = copy.copy(self.scene) if scene is None else scene
         variant = self.variant if STEPPERS[self.variant].covers(scene, self.device) else "auto"
         other = Simulator(scene, device=self.device, variant=variant)
-        other.control.set_values(scene.resolve_params(FlameParams(**self.control.values)))
+        other.control.set_values(scene.resolve_params(self.params))
+        other.control.set_curves(self.control.keyed)
         other.state.assign(self.state)
         other.frame = self.frame
         other.control.continue_colliders(self.control)
         return other
 
     def reset(self) -> None:
-        """Return every flame to its rest pose and the clock to zero. Parameters are kept."""
+        """Return every flame to its rest pose and the clock to zero, and the bases to the scene's motion.
+        Parameters are kept."""
+        params = {name: c for name, c in self.control.keyed.items() if name in FlameParams.field_names()}
+        motion = {name: c for name, c in self.scene.curves().items() if name in ("path", "rotate")}
+        self.control.set_curves({**params, **motion})
+        self.control.reset_bases()
         self.model.reset_state(self.state, self.control)
         self.frame = 0
         self.control.reset_colliders()
@@ -304,18 +355,26 @@ class Simulator:
         """Point positions as a NumPy array of shape ``(n_flames, n_points, 3)``, float32, metres.
 
         Args:
-            local: Return positions in each flame's local frame (exact float32 simulation values)
-                instead of world space (local plus the flame's offset).
+            local: Return positions in each flame's own frame (its base at the origin, turned with it: for a
+                flame that never turns, the exact float32 simulation values) instead of world space (the
+                base's translation added, in float64; see :meth:`base_poses`).
         """
-        if local:
+        turned = self.control.directed or self.scene.orient.any()
+        if local and not turned:
             return self._read("x", self.state.x)
+        if local:
+            _, rotation = self.base_poses()
+            return quat_rotate(quat_conjugate(rotation)[:, None, :], self._read("x", self.state.x)).astype(np.float32)
+        translation = self.base_poses()[0] if self.control.directed else self.model.offsets
         if self.device.is_cpu:
-            return (self.state.x.numpy() + self.model.offsets[:, None, :]).astype(np.float32)
-        return self._read("world", self.state.x, fill=self._add_offsets)  # on CUDA, added on the device
+            return (self.state.x.numpy() + translation[:, None, :]).astype(np.float32)
+        if self.control.directed:
+            self.control.base.assign(translation)
+        return self._read("world", self.state.x, fill=self._add_bases)  # on CUDA, added on the device
 
-    def _add_offsets(self, world: wp.array, lo: int, hi: int) -> None:
-        """``world = x + offsets`` for flames ``lo`` to ``hi``, on the device."""
-        wp.launch(world_positions, dim=world.shape, inputs=[self.model.offsets_device[lo:hi], self.state.x[lo:hi]],
+    def _add_bases(self, world: wp.array, lo: int, hi: int) -> None:
+        """``world = x + base`` for flames ``lo`` to ``hi``, on the device."""
+        wp.launch(world_positions, dim=world.shape, inputs=[self.control.base[lo:hi], self.state.x[lo:hi]],
                   outputs=[world], device=self.device)
 
     def velocities(self) -> np.ndarray:
