@@ -2,7 +2,7 @@
 
 The descriptions are the ``Attributes:`` sections of the dataclasses the keys fill in
 (:class:`~silkflame_warp.Scene`, :class:`~silkflame_warp.Cloth`, :class:`~silkflame_warp.FlameParams`,
-:class:`~silkflame_warp.Collider`), and the defaults are those classes' defaults, so this reference
+:class:`~silkflame_warp.Motion`, :class:`~silkflame_warp.Collider`), and the defaults are those classes' defaults, so this reference
 cannot drift from what :meth:`Scene.load <silkflame_warp.Scene.load>` accepts. ``silkflame scenes --keys``
 prints it; the documentation's scene-file page is generated from :func:`scene_file_markdown`.
 """
@@ -14,7 +14,7 @@ import inspect
 import re
 from dataclasses import dataclass
 
-from .params import Cloth, Collider, FlameParams
+from .params import Cloth, Collider, FlameParams, Motion
 from .scene import _LAYOUT_KEYS, _LOOK_KEYS, _TOP_KEYS, Scene
 
 __all__ = ["SECTIONS", "SceneKey", "scene_file_keys", "scene_file_markdown", "scene_file_text"]
@@ -22,10 +22,15 @@ __all__ = ["SECTIONS", "SceneKey", "scene_file_keys", "scene_file_markdown", "sc
 SECTIONS = {
     "": "The scene as a whole.",
     "cloth": "The cloth grid every flame shares (`silkflame_warp.Cloth`).",
-    "layout": "Where the flames stand: `flames` on a square grid `separation` apart, or explicit `offsets`.",
-    "params": "The dynamics (`silkflame_warp.FlameParams`). Each value is a scalar (a 3-list for `wind`) for "
-              "every flame, a list with one value per flame, or `{ min = ..., max = ... }`: uniform random per "
-              "flame, drawn reproducibly from `seed`.",
+    "layout": "Where the flames stand: `flames` on a square grid `separation` apart, or explicit `offsets`, and "
+              "which way they face.",
+    "motion": "How every flame's base moves over time, on top of its offset and orientation "
+              "(`silkflame_warp.Motion`): keys of a translation and of a rotation about the base's centre.",
+    "params": "The dynamics (`silkflame_warp.FlameParams`). Each value is a scalar (a 3-list for `wind` and `air`) "
+              "for every flame, a list with one value per flame, `{ min = ..., max = ... }`: uniform random per "
+              "flame, drawn reproducibly from `seed`, or keyed over time: `{ keys = [[t0, v0], [t1, v1], ...], "
+              "interp = \"linear\" }` (`\"step\"` or `\"smooth\"`; a vector's key is `[t, x, y, z]`), the "
+              "same for every flame, held before the first key and after the last.",
     "look": "How the flames are drawn and exported.",
     "colliders": "Any number of spheres and capsules in world space (`silkflame_warp.Collider`).",
 }
@@ -39,6 +44,10 @@ _LAYOUT = {  # [layout] keys (scene._LAYOUT_KEYS): default and meaning
                                                   "(not the cloth's point spacing)."),
     "offsets": ("none", "Explicit `[[x, y, z], ...]` base positions of the flames, metres, instead of the grid "
                         "(not with `separation`)."),
+    "orient": ("[0.0, 0.0, 0.0]", "Rest orientation of each flame's base, Euler XYZ degrees (about X, then Y, then "
+                                  "Z, as USD's `rotateXYZ`): one `[rx, ry, rz]` for all, one per flame, or "
+                                  "`{ min = [...], max = [...] }`, uniform random per flame from `seed`. Buoyancy "
+                                  "stays along world +Y."),
 }
 
 
@@ -69,6 +78,7 @@ def scene_file_keys() -> list[SceneKey]:
     keys += [SceneKey("", n, "", SECTIONS[n]) for n in SECTIONS if n]  # the tables are top-level keys too
     keys += _fields("cloth", Cloth)
     keys += [SceneKey("layout", n, *_LAYOUT[n]) for n in _LAYOUT_KEYS]
+    keys += _fields("motion", Motion)
     keys += _fields("params", FlameParams)
     keys += [SceneKey("look", n, "random from seed" if n == "textures" else _toml(scene_defaults[n]), scene_docs[n])
              for n in _LOOK_KEYS]
