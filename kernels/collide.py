@@ -34,14 +34,14 @@ def collide_points(
 ):
     """Move every free point that is inside a collider to its surface, with inelastic contact.
 
-    One thread per (flame, point). A collider is the set of points within ``radius`` of the
-    segment a..b (a sphere has a = b), given in world space in float64; the flame's base translation
-    (``base_in``: its offset, plus its motion's path at the step's end) is subtracted in float64 before the result is rounded to the flame's float32 local frame. For
-    each collider in turn, a point at distance d < r from its closest segment point q moves to
-    q + r n (n the unit vector from q to the point, +Y when the point is on the segment). Its
-    velocity relative to the collider's surface there (the ends' velocities interpolated)
-    loses any inward normal part v_n, and its tangential part shrinks by friction * |v_n|
-    (Coulomb), stopping if it is smaller. Pinned points are never moved.
+    One thread per (flame, point). A collider is the set of points within ``radius`` of the segment a..b (a
+    sphere has a = b), given in world space in float64; the flame's base translation (``base_in``: its offset,
+    plus its motion's path at the step's end) is subtracted in float64 before the result is rounded to the
+    flame's float32 frame. For each collider in turn, a point at distance d < r from its closest segment point
+    q moves to q + r n (n the unit vector from q to the point, +Y when the point is on the segment). Its
+    velocity relative to the collider's surface there (the ends' velocities interpolated) loses any inward
+    normal part v_n, and its tangential part shrinks by friction * |v_n| (Coulomb), stopping if it is smaller.
+    Pinned points are never moved.
     """
     flame, p = wp.tid()
     if point_free[p] == 0.0:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .integrate import Flame, FlameInputs, load_flame
+from .integrate import Flame, FlameInputs
 
 SLOTS = ("stiffness", "shear_stiffness", "flexion_stiffness", "rest_length", "damping", "mass", "buoyancy", "wind",
          "wind_on", "wind_off", "phase", "drag", "air", "friction", "heat_base", "heat_rise", "cooling",
@@ -128,9 +128,10 @@ def with_slot(me: Flame, slot: int, value: wp.vec3d) -> Flame:
 
 
 @wp.func
-def directed_flame(flames: FlameInputs, c: Curves, flame: int, t: wp.float64) -> Flame:
-    """Flame ``flame``'s parameters at time ``t``: its constants, where it has a curve that curve's value."""
-    me = load_flame(flames, flame)
+def directed_flame(constants: Flame, c: Curves, flame: int, t: wp.float64) -> Flame:
+    """Flame ``flame``'s parameters at time ``t``: its ``constants`` (:func:`~.integrate.load_flame`), where it
+    has a curve that curve's value."""
+    me = constants
     curves = c.flame_range[flame]
     for j in range(curves[0], curves[0] + curves[1]):
         slot = c.slot[j]

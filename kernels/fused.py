@@ -30,14 +30,24 @@ from itertools import pairwise
 import warp as wp
 
 from .direct import Curves, base_pose, directed_flame
-from .integrate import (FlameInputs, StepOutputs, flame_inputs, load_flame, step_moving_point, step_outputs, step_point,
-                        wind_is_on)
+from .integrate import (
+    FlameInputs,
+    StepOutputs,
+    air_drag,
+    flame_inputs,
+    load_flame,
+    step_moving_point,
+    step_outputs,
+    step_point,
+    wind_is_on,
+)
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
 
 @functools.cache
-def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], directed: bool = False) -> wp.Kernel:
+def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...],
+                directed: bool = False) -> wp.Kernel:
     """The fused step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`); compiled once per grid, and
     once more ``directed``: with moving bases, curves and drag (:mod:`.direct`), read at every step."""
@@ -81,8 +91,10 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         start = clock_in[0]
         h = float(dt)
         props = load_flame(flames_in, flame)
+        constants = props
         gain = h * props.inv_mass
         path, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+        decay, drift = float(1.0), wp.vec3(0.0)
         if wp.static(directed):
             path, turn = base_pose(curves_in, flame, wp.float64(start) * dt)
         for p in range(n_points):
@@ -90,8 +102,9 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         for i in range(n_steps):
             step = start + wp.int64(i)
             if wp.static(directed):
-                props = directed_flame(flames_in, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                props = directed_flame(constants, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
                 gain = h * props.inv_mass
+                decay, drift = air_drag(props.drag, props.air, gain)
                 end, turn = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
                 shift = wp.vec3(end - path)
                 path = end
@@ -113,9 +126,10 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                             ff[b] = ff[b] - pull
                     ff[p] = wp.vec3(0.0)  # for the next step
                     if wp.static(directed):
-                        pos, vel = step_moving_point(point_free[p] != 0.0, pos, vel, force, props, windy, gain, h,
-                                                     shift, rest_points[p], turn, True, state_out.first_nonfinite,
-                                                     state_out.failed, flame, step)
+                        pos, vel = step_moving_point(point_free[p] != 0.0, pos, vel, force, props.buoyancy, windy,
+                                                     props.push, decay, drift, gain, h, shift, rest_points[p],
+                                                     turn, True, state_out.first_nonfinite, state_out.failed, flame,
+                                                     step)
                     else:
                         pos, vel = step_point(point_free[p] != 0.0, pos, vel, force, props.buoyancy, windy,
                                               props.push, gain, h, True, state_out.first_nonfinite, state_out.failed,

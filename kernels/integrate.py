@@ -140,17 +140,25 @@ def pinned_point(rest: wp.vec3, turn: wp.quat, pos: wp.vec3, shift: wp.vec3, h: 
 
 
 @wp.func
-def step_moving_point(free: bool, pos: wp.vec3, vel: wp.vec3, force: wp.vec3, me: Flame, windy: bool, gain: float,
-                      h: float, shift: wp.vec3, rest: wp.vec3, turn: wp.quat, check: bool,
-                      first_nonfinite: wp.array(dtype=wp.int64), failed: wp.array(dtype=wp.int32), flame: int,
-                      step: wp.int64):
+def air_drag(drag: float, air: wp.vec3, gain: float):
+    """Air drag ``-drag (v - air)`` over a step of semi-implicit Euler with ``gain = dt / m``, as what it
+    makes of a velocity: ``v decay + drift`` (``decay = 1 - gain drag``, ``drift = gain drag air``); no drag
+    leaves v exact. Returns ``(decay, drift)``."""
+    return 1.0 - gain * drag, air * (gain * drag)
+
+
+@wp.func
+def step_moving_point(free: bool, pos: wp.vec3, vel: wp.vec3, force: wp.vec3, lift: float, windy: bool,
+                      push: wp.vec3, decay: float, drift: wp.vec3, gain: float, h: float, shift: wp.vec3,
+                      rest: wp.vec3, turn: wp.quat, check: bool, first_nonfinite: wp.array(dtype=wp.int64),
+                      failed: wp.array(dtype=wp.int32), flame: int, step: wp.int64):
     """:func:`step_point` on a moving base, with air drag: a pinned point takes :func:`pinned_point`; a free
-    one feels ``-drag (v - air)`` beside its other forces and moves by its velocity less the base's move
-    ``shift`` (its position is relative to the base). Returns the new ``(position, velocity)``."""
+    one feels the drag (its velocity taken to ``v decay + drift`` first: :func:`air_drag`) beside its other
+    forces, and moves by its velocity less the base's move ``shift`` (its position is relative to the base).
+    Returns the new ``(position, velocity)``."""
     if not free:
         return pinned_point(rest, turn, pos, shift, h)
-    force = force - (vel - me.air) * me.drag
-    pos, vel = advance_point(pos, vel, force, me.buoyancy, windy, me.push, gain, h)
+    pos, vel = advance_point(pos, vel * decay + drift, force, lift, windy, push, gain, h)
     pos = pos - shift
     if check and not wp.isfinite(pos):
         wp.atomic_min(first_nonfinite, flame, step)
@@ -203,10 +211,11 @@ def integrate_points(
     windy = wind_is_on(step, dt, me.phase, me.on, me.off)
     free = point_free[p] != 0.0
     if directed != 0:
-        me.buoyancy = lift
-        pos, vel = step_moving_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], me, windy,
-                                     h * me.inv_mass, h, shift_in[flame], rest_points[p], turn_in[flame], True,
-                                     state_out.first_nonfinite, state_out.failed, flame, step)
+        gain = h * me.inv_mass
+        decay, drift = air_drag(me.drag, me.air, gain)
+        pos, vel = step_moving_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift, windy,
+                                     me.push, decay, drift, gain, h, shift_in[flame], rest_points[p], turn_in[flame],
+                                     True, state_out.first_nonfinite, state_out.failed, flame, step)
     else:
         pos, vel = step_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift, windy,
                               me.push, h * me.inv_mass, h, True, state_out.first_nonfinite, state_out.failed, flame,

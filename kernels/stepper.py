@@ -139,13 +139,13 @@ def covers_plain_model_only(name: str, scene) -> str | None:
 class ReferenceStepper(Stepper):
     """The reference variant: every model feature, a few launches per step.
 
-    A step (moving bases, curves or drag: first :func:`~.direct.apply_control`) zeroes the forces, evaluates every spring of every flame in one launch (per edge,
-    atomic adds), integrates every point of every flame in another, then (when the scene has
-    them) resolves collider contact and updates temperatures, and advances the clock. On CUDA
-    the steps of a frame are captured once as a graph and replayed. Colliders are placed by the
-    ``before_frame`` hook, which rewrites only the control's device arrays, so the graph stays
-    valid. A call of a step count that is not a whole number of frames runs the remainder without
-    the hook.
+    A step (with moving bases, curves or drag, first :func:`~.direct.apply_control`) zeroes the forces,
+    evaluates every spring of every flame in one launch (per edge, atomic adds), integrates every point of
+    every flame in another, then (when the scene has them) resolves collider contact and updates temperatures,
+    and advances the clock. On CUDA the steps of a frame are captured once as a graph and replayed. Colliders
+    are placed by the ``before_frame`` hook, which rewrites only the control's device arrays, so the graph
+    stays valid. A call of a step count that is not a whole number of frames runs the remainder without the
+    hook.
     """
 
     name = "reference"

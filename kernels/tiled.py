@@ -48,7 +48,7 @@ from typing import Any
 import warp as wp
 
 from .direct import Curves, base_pose, directed_flame
-from .integrate import Flame, FlameInputs, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
+from .integrate import Flame, FlameInputs, air_drag, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -252,16 +252,19 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     px[c] = x_out[flame + 1, q]
                     pv[c] = v_out[flame + 1, q]
             props = load_flame(flames_in, flame)
+            constants = props
             gain = h * props.inv_mass
             path, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+            decay, drift = float(1.0), wp.vec3(0.0)
             if wp.static(directed):
                 path, spin = base_pose(curves_in, flame, wp.float64(start) * dt)
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
                 if wp.static(directed):  # every lane alike: the flame's parameters, gate and pose for this step
-                    props = directed_flame(flames_in, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                    props = directed_flame(constants, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
                     gain = h * props.inv_mass
+                    decay, drift = air_drag(props.drag, props.air, gain)
                     windy = wind_is_on(step, dt, props.phase, props.on, props.off)
                     end, spin = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
                     shift = wp.vec3(end - path)
@@ -285,9 +288,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     else:
                         force = spring_sum(states, old, q, bits, pos, vel, props)
                         if wp.static(directed):
-                            pos, vel = step_moving_point(True, pos, vel, force, props, windy, gain, h, shift,
-                                                         rest_points[q], spin, ok, first_nonfinite_out, failed_out,
-                                                         flame, step)
+                            pos, vel = step_moving_point(True, pos, vel, force, props.buoyancy, windy, props.push,
+                                                         decay, drift, gain, h, shift, rest_points[q], spin, ok,
+                                                         first_nonfinite_out, failed_out, flame, step)
                         else:
                             pos, vel = step_point(True, pos, vel, force, props.buoyancy, windy, props.push, gain, h,
                                                   ok, first_nonfinite_out, failed_out, flame, step)

@@ -220,7 +220,7 @@ buoyancy = { keys = [[0, 6], [1, 8]] }
                           ("[motion]\ninterp = 'step'", "motion.interp = 'step'"),
                           ("[motion]\npath = [[0, 1, 2]]", r"motion.path: keys must be a list of \[t, x, y, z\]"),
                           ("[layout]\norient = [1, 2]", "layout.orient"),
-                          ("[params]\nwind = { keys = [[0, 1]] }", r"params.wind: keys must be a list of \[t, x, y, z\]"),
+                          ("[params]\nwind = { keys = [[0, 1]] }", r"params.wind: keys must be a list of \[t, x,"),
                           ("[params]\ndrag = -1", "drag = ")):
         path.write_text(text)
         with pytest.raises(sf.ParamError, match=message):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from silkflame_warp import Cloth, FlameParams, ParamError, Scene, SimulationError, Simulator
+from silkflame_warp.core.params import VECTOR_FIELDS
 
 pytest.importorskip("hypothesis")
 
@@ -36,7 +37,7 @@ def test_fuzz_flame_params(field, value):
         assert _names_field(e, field), e
         return
     arr = resolved[field]
-    assert arr.dtype == np.float64 and arr.shape == ((N, 3) if field == "wind" else (N,))
+    assert arr.dtype == np.float64 and arr.shape == ((N, 3) if field in VECTOR_FIELDS else (N,))
     assert np.isfinite(arr).all() and (np.abs(arr) <= np.finfo(np.float32).max).all()
 
 

@@ -150,10 +150,13 @@ class ViewerController:
             if n == old.n_flames:
                 return True
             params = FlameParams(**{k: _per_flame(v, n) for k, v in self.sim.control.values.items()})
-            # everything else of the scene (time step, look, heat, colliders) carries over
+            # everything else of the scene (time step, look, heat, colliders, a motion or orientation common to
+            # every flame) carries over
+            orient = old.orient[0] if (old.orient == old.orient[0]).all() else None
+            motion = None if isinstance(old.motion, tuple) else old.motion
             return self._rebuild(lambda: dataclasses.replace(
-                old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth), params=params, textures=None),
-                reframe=True)
+                old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth), params=params, textures=None,
+                orient=orient, motion=motion), reframe=True)
 
     def set_seed(self, seed: int) -> bool:
         """Rebuild with another seed (each flame's texture), keeping the parameters in effect."""

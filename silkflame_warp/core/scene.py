@@ -64,8 +64,19 @@ from typing import Any
 import numpy as np
 
 from .memory import check_host_memory
-from .params import (VECTOR_FIELDS, Cloth, Collider, Curve, FlameParams, Motion, ParamError, _numbers, broadcast_params,
-                     check_int, check_real)
+from .params import (
+    VECTOR_FIELDS,
+    Cloth,
+    Collider,
+    Curve,
+    FlameParams,
+    Motion,
+    ParamError,
+    _numbers,
+    broadcast_params,
+    check_int,
+    check_real,
+)
 from .stability import check_stability
 from .topology import Topology
 
@@ -264,9 +275,9 @@ class Scene:
     def slice(self, start: int, stop: int) -> Scene:
         """Flames ``start .. stop - 1`` as a scene of their own.
 
-        The slice keeps those flames' offsets, orientations, motions, per-flame parameters (resolved,
-        so random values stay as drawn; curves as they are) and textures, and everything the flames share: cloth, clock, look and
-        colliders. Flames are independent, so simulating the slice gives exactly those flames
+        The slice keeps those flames' offsets, orientations, motions, per-flame parameters (resolved, so
+        random values stay as drawn; curves as they are) and textures, and everything the flames share: cloth,
+        clock, look and colliders. Flames are independent, so simulating the slice gives exactly those flames
         of the whole scene.
 
         Raises:

@@ -2,9 +2,10 @@
 
 The descriptions are the ``Attributes:`` sections of the dataclasses the keys fill in
 (:class:`~silkflame_warp.Scene`, :class:`~silkflame_warp.Cloth`, :class:`~silkflame_warp.FlameParams`,
-:class:`~silkflame_warp.Motion`, :class:`~silkflame_warp.Collider`), and the defaults are those classes' defaults, so this reference
-cannot drift from what :meth:`Scene.load <silkflame_warp.Scene.load>` accepts. ``silkflame scenes --keys``
-prints it; the documentation's scene-file page is generated from :func:`scene_file_markdown`.
+:class:`~silkflame_warp.Motion`, :class:`~silkflame_warp.Collider`), and the defaults are those classes'
+defaults, so this reference cannot drift from what :meth:`Scene.load <silkflame_warp.Scene.load>` accepts.
+``silkflame scenes --keys`` prints it; the documentation's scene-file page is generated from
+:func:`scene_file_markdown`.
 """
 
 from __future__ import annotations

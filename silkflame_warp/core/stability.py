@@ -19,7 +19,8 @@ def max_stable_dt(topology: Topology, params: dict[str, np.ndarray]) -> np.ndarr
     and g bound the largest eigenvalues of M^-1 K and M^-1 C. With equal point masses m, a point
     whose springs have total stiffness S gives the bound w^2 <= 2 max(S) / m (and likewise for the
     dampers), which also covers the geometric stiffness of stretched springs. This returns the
-    root of dt^2 w^2 + 2 dt g = 4 (air drag, a damper to the air on each point, adds drag / m to g), as ``4 / (g + sqrt(g^2 + 4 w^2))``: that form neither cancels
+    root of dt^2 w^2 + 2 dt g = 4 (air drag, a damper to the air on each point, adds drag / m
+    to g), as ``4 / (g + sqrt(g^2 + 4 w^2))``: that form neither cancels
     nor overflows, so extreme parameters (a mass of 1e-300 kg, a damping of 1e39) give a limit of
     0 s (every step unstable) and a vanishing stiffness gives the damping's own limit.
 

@@ -261,7 +261,8 @@ class Control:
         """
         n = self.n_flames
         chosen = np.arange(n) if flames is None else np.asarray(flames)
-        if chosen.dtype.kind not in "iu" or chosen.ndim != 1 or (chosen.size and not (0 <= chosen.min() <= chosen.max() < n)):
+        if chosen.dtype.kind not in "iu" or chosen.ndim != 1 or (chosen.size and not 0 <= chosen.min()
+                                                                   <= chosen.max() < n):
             raise ParamError(f"flames = {flames!r}: must be flame indices 0..{n - 1}")
         path_now, rotate_now = self._at("path", t), self._at("rotate", t)
         path_next, rotate_next = path_now.copy(), rotate_now.copy()
