@@ -7,15 +7,15 @@ point relative to the base's translation, in world axes: buoyancy and wind need 
 stay small however far a flame is carried, and only the translation's change over a step, computed in
 float64, enters the float32 state. The pinned row follows the pose kinematically: at the end of each
 step it is at the rotated rest pose, with the velocity that took it there. A free point moves by its
-velocity, less the base's move (:func:`~.integrate.advance_point`).
+velocity, less the base's move (:func:`~.integrate.step_moving_point`).
 
 Every curve of every flame lives in one :class:`Curves` table: a flame's curves are a range of the
 table, each curve drives one :data:`SLOTS` entry (a parameter, or the motion's path or rotation) and
-has a range of keys. Flames that share a curve share its keys. :func:`directed_flame` gives a flame's
-parameters at a time (its constants, with its curves' values where it has curves), :func:`base_pose`
-its pose. The step variants call both every step; the reference variant through :func:`apply_control`,
-which writes what they give into the control's arrays before each step, so that its other kernels
-read them as they read constants.
+has a range of keys. Flames that share a curve share its keys. :func:`directed_step` gives what a flame
+steps with: its parameters at the step's middle (its constants, with its curves' values where it has
+curves) and its pose at the step's end (:func:`base_pose`). The step variants call it every step; the
+reference variant has :func:`apply_control` write the same into the control's arrays before each step,
+so that its other kernels read them as they read constants.
 """
 
 from __future__ import annotations
@@ -128,16 +128,26 @@ def with_slot(me: Flame, slot: int, value: wp.vec3d) -> Flame:
 
 
 @wp.func
-def directed_flame(constants: Flame, c: Curves, flame: int, t: wp.float64) -> Flame:
-    """Flame ``flame``'s parameters at time ``t``: its ``constants`` (:func:`~.integrate.load_flame`), where it
-    has a curve that curve's value."""
+def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: wp.float64):
+    """What flame ``flame`` steps with in step ``step`` of ``dt`` seconds: ``(parameters, path, rotation)``,
+    its parameters at the step's middle (its ``constants``, from :func:`~.integrate.load_flame`, where it has
+    a curve that curve's value) and its base's pose at the step's end (as :func:`base_pose`), each curve
+    evaluated once."""
     me = constants
+    path = wp.vec3d(0.0)
+    turn = wp.quat_identity()
+    middle = (wp.float64(step) + wp.float64(0.5)) * dt
+    end = wp.float64(step + wp.int64(1)) * dt
     curves = c.flame_range[flame]
     for j in range(curves[0], curves[0] + curves[1]):
         slot = c.slot[j]
-        if slot <= 12:
-            me = with_slot(me, slot, curve_value(c, j, t))
-    return me
+        if slot == PATH_SLOT:
+            path = curve_value(c, j, end)
+        elif slot == ROTATE_SLOT:
+            turn = euler_quat(wp.vec3(curve_value(c, j, end)))
+        elif slot <= 12:
+            me = with_slot(me, slot, curve_value(c, j, middle))
+    return me, path, turn * c.orient[flame]
 
 
 @wp.func

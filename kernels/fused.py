@@ -29,7 +29,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .direct import Curves, base_pose, directed_flame
+from .direct import Curves, base_pose, directed_step
 from .integrate import (
     FlameInputs,
     StepOutputs,
@@ -81,7 +81,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         its new position is not finite; a pinned one keeps its position with zero velocity. The
         clock is only read: the caller advances it by ``n_steps`` afterwards
         (:func:`~.integrate.advance_clock`). Directed, each step reads the flame's parameters at its
-        middle and its base's pose at its end (:func:`~.direct.directed_flame`, :func:`~.direct.base_pose`),
+        middle and its base's pose at its end (:func:`~.direct.directed_step`),
         and every point takes :func:`~.integrate.step_moving_point`.
         """
         flame = wp.tid()
@@ -102,10 +102,9 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         for i in range(n_steps):
             step = start + wp.int64(i)
             if wp.static(directed):
-                props = directed_flame(constants, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                props, end, turn = directed_step(constants, curves_in, flame, step, dt)
                 gain = h * props.inv_mass
                 decay, drift = air_drag(props.drag, props.air, gain)
-                end, turn = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
                 shift = wp.vec3(end - path)
                 path = end
             windy = wind_is_on(step, dt, props.phase, props.on, props.off)

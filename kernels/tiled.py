@@ -47,7 +47,7 @@ from typing import Any
 
 import warp as wp
 
-from .direct import Curves, base_pose, directed_flame
+from .direct import Curves, base_pose, directed_step
 from .integrate import Flame, FlameInputs, air_drag, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
@@ -262,11 +262,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 step = start + wp.int64(i)
                 windy = False
                 if wp.static(directed):  # every lane alike: the flame's parameters, gate and pose for this step
-                    props = directed_flame(constants, curves_in, flame, (wp.float64(step) + wp.float64(0.5)) * dt)
+                    props, end, spin = directed_step(constants, curves_in, flame, step, dt)
                     gain = h * props.inv_mass
                     decay, drift = air_drag(props.drag, props.air, gain)
                     windy = wind_is_on(step, dt, props.phase, props.on, props.off)
-                    end, spin = base_pose(curves_in, flame, wp.float64(step + wp.int64(1)) * dt)
                     shift = wp.vec3(end - path)
                     path = end
                 else:

@@ -232,3 +232,27 @@ def test_without_direction_the_plain_kernels_run():
     assert not scene.directed
     assert not sf.Simulator(scene, device="cpu").control.directed
     assert sf.Scene.grid(2, sf.FlameParams(drag=0.1)).directed
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_directed_steps_on_cuda_agree_with_the_cpu(variant):
+    """Every directed feature at once, on CUDA (graph replay, many frames a call and one) against the CPU."""
+    if not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    motions = (sf.Motion(path=[[0, 0, 0, 0], [1.0, 3, 1, 0], [2.0, 0, 0, 2]], rotate=[[0, 0, 0, 0], [2.0, 0, 90, 20]],
+                         interp="smooth"), None, sf.Motion(rotate=[[0.5, 0, 0, 0], [1.5, 30, 0, 0]]))
+    wind = sf.Curve([0.0, 0.5, 1.5], [[0, 0, 0], [0, 0, -10], [3, 0, 0]], "smooth")
+    scene = sf.Scene.grid(3, sf.FlameParams(drag=[0.5, 1.0, 2.0], wind=wind, wind_on=1.0, wind_off=0.0),
+                          motion=motions, orient=[0.0, 20.0, 0.0], substeps=4, frame_dt=0.02)
+    gpu, cpu = (sf.Simulator(scene, device=d, variant=variant) for d in ("cuda:0", "cpu"))
+    assert gpu.variant == variant
+    for frames in (1, 1, 30, 1, 60):
+        gpu.step(frames)
+        cpu.step(frames)
+        np.testing.assert_allclose(gpu.positions(), cpu.positions(), atol=2e-3)
+        np.testing.assert_allclose(gpu.positions(local=True), cpu.positions(local=True), atol=2e-3)
+    gpu.move_bases([1.0, 2.0, 3.0], [0.0, 45.0, 0.0], flames=[1])
+    cpu.move_bases([1.0, 2.0, 3.0], [0.0, 45.0, 0.0], flames=[1])
+    gpu.step(10)
+    cpu.step(10)
+    np.testing.assert_allclose(gpu.positions(), cpu.positions(), atol=2e-3)
