@@ -256,3 +256,27 @@ def test_directed_steps_on_cuda_agree_with_the_cpu(variant):
     gpu.step(10)
     cpu.step(10)
     np.testing.assert_allclose(gpu.positions(), cpu.positions(), atol=2e-3)
+
+
+def test_live_parameter_curves_replace_and_are_replaced():
+    scene = sf.Scene.grid(2, sf.FlameParams(**STILL_AIR))
+    sim = sf.Simulator(scene, device="cpu", variant="fused")
+    sim.step(10)
+    assert not sim.control.directed
+    ramp = sf.Curve([0.1, 0.3], [6.0, 12.0])  # from the simulator's time, 0.1 s now
+    sim.set_params(buoyancy=ramp, damping=0.5)
+    assert sim.control.directed and sim.params.buoyancy is ramp and sim.params.damping.tolist() == [0.5, 0.5]
+    keyed = sim.copy()
+    sim.step(40)
+    keyed.step(40)
+    np.testing.assert_array_equal(keyed.positions(), sim.positions())
+    plain = sf.Simulator(scene, device="cpu", variant="fused")
+    plain.step(10)
+    plain.set_params(buoyancy=12.0, damping=0.5)
+    plain.step(40)
+    assert np.abs(plain.positions() - sim.positions()).max() > 1e-3  # the ramp took 0.2 s to get there
+    sim.set_params(buoyancy=6.0)
+    assert not sim.control.directed and isinstance(sim.params.buoyancy, np.ndarray)
+    with pytest.raises(sf.ParamError, match=r"unstable .* at t = 0.5 s"):
+        sim.set_params(stiffness=sf.Curve([0.0, 0.5], [100.0, 1e8]))
+    assert sim.params.stiffness.tolist() == [100.0, 100.0]

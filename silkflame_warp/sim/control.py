@@ -229,8 +229,11 @@ class Control:
         """Every flame's base at time ``t``, world space: ``(translation, rotation)``, ``(n_flames, 3)`` float64
         metres (its offset plus its motion's path) and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z,
         w)`` (its motion's rotation after its rest orientation), evaluated on the host as the steps do."""
-        path, rotate = (self._at(name, t) for name in ("path", "rotate"))
-        return self.offsets + path, quat_multiply(euler_xyz(rotate), self._orient)
+        return self.base_translation(t), quat_multiply(euler_xyz(self._at("rotate", t)), self._orient)
+
+    def base_translation(self, t: float) -> np.ndarray:
+        """Every base's world translation at time ``t``: ``(n_flames, 3)`` float64, its offset plus its path."""
+        return self.offsets + self._at("path", t)
 
     def _at(self, name: str, t: float) -> np.ndarray:
         """``(n_flames, 3)`` float64 value at ``t`` of the curve(s) keying ``name`` (zeros where none)."""

@@ -187,7 +187,7 @@ class Simulator:
         """The parameters in effect, each as a per-flame array (copies; edit through set_params), or as its
         curve(s) where it is keyed over time."""
         keyed = {name: c for name, c in self.control.keyed.items() if name in FlameParams.field_names()}
-        return FlameParams(**{name: value.copy() for name, value in self.control.values.items()}, **keyed)
+        return FlameParams(**{**{name: value.copy() for name, value in self.control.values.items()}, **keyed})
 
     def set_params(self, **changes) -> None:
         """Change any :class:`FlameParams` fields; they take effect from the next frame.
@@ -365,7 +365,7 @@ class Simulator:
         if local:
             _, rotation = self.base_poses()
             return quat_rotate(quat_conjugate(rotation)[:, None, :], self._read("x", self.state.x)).astype(np.float32)
-        translation = self.base_poses()[0] if self.control.directed else self.model.offsets
+        translation = self.control.base_translation(self.time) if self.control.directed else self.model.offsets
         if self.device.is_cpu:
             return (self.state.x.numpy() + translation[:, None, :]).astype(np.float32)
         if self.control.directed:
