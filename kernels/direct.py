@@ -187,14 +187,14 @@ def apply_control(
     base_out: wp.array(dtype=wp.vec3d),
 ):
     """Write flame ``flame``'s parameters at the middle of the coming step (step ``clock_in[0]``) where it
-    has curves, and its base's move over the step (``shift_out``, float32 metres, from the float64 poses),
-    rotation and world translation at the step's end, for the reference variant's kernels to read.
+    has curves, and its base's pose at the step's end: its rotation, its world translation (``base_out``,
+    float64) and its move from where the last step left it (``shift_out``, the float64 difference rounded
+    to float32 metres), for the reference variant's kernels to read.
 
     One thread per flame. The heat model's arrays are empty without it (and then have no curves).
     """
     flame = wp.tid()
     step = clock_in[0]
-    t0 = wp.float64(step) * dt
     t1 = wp.float64(step + wp.int64(1)) * dt
     tm = (wp.float64(step) + wp.float64(0.5)) * dt
     curves = curves_in.flame_range[flame]
@@ -239,11 +239,11 @@ def apply_control(
             cooling_height_out[flame] = x
         elif slot == 18:
             heat_gain_out[flame] = x
-    path0, turn0 = base_pose(curves_in, flame, t0)
-    path1, turn1 = base_pose(curves_in, flame, t1)
-    shift_out[flame] = wp.vec3(path1 - path0)
-    turn_out[flame] = turn1
-    base_out[flame] = offsets[flame] + path1
+    path, turn = base_pose(curves_in, flame, t1)
+    end = offsets[flame] + path
+    shift_out[flame] = wp.vec3(end - base_out[flame])
+    turn_out[flame] = turn
+    base_out[flame] = end
 
 
 def launch_apply_control(model, state, control, dt: float) -> None:

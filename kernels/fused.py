@@ -29,7 +29,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .direct import Curves, base_pose, directed_step
+from .direct import Curves, directed_step
 from .integrate import (
     FlameInputs,
     StepOutputs,
@@ -61,6 +61,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         # Model:
         point_free: wp.array(dtype=float),
         rest_points: wp.array(dtype=wp.vec3),
+        offsets: wp.array(dtype=wp.vec3d),
         dt: wp.float64,
         # Data in:
         flames_in: FlameInputs,
@@ -69,6 +70,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         # Data out:
         f_out: wp.array2d(dtype=wp.vec3),
         state_out: StepOutputs,
+        base_out: wp.array(dtype=wp.vec3d),
     ):
         """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock_in[0]`` onwards.
 
@@ -93,10 +95,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         props = load_flame(flames_in, flame)
         constants = props
         gain = h * props.inv_mass
-        path, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+        base, turn, shift = wp.vec3d(base_out[flame]), wp.quat_identity(), wp.vec3(0.0)
         decay, drift = float(1.0), wp.vec3(0.0)
-        if wp.static(directed):
-            path, turn = base_pose(curves_in, flame, wp.float64(start) * dt)
         for p in range(n_points):
             ff[p] = wp.vec3(0.0)
         for i in range(n_steps):
@@ -105,8 +105,9 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                 props, end, turn = directed_step(constants, curves_in, flame, step, dt)
                 gain = h * props.inv_mass
                 decay, drift = air_drag(props.drag, props.air, gain)
-                shift = wp.vec3(end - path)
-                path = end
+                end = offsets[flame] + end
+                shift = wp.vec3(end - base)
+                base = end
             windy = wind_is_on(step, dt, props.phase, props.on, props.off)
             for row in range(height):
                 for col in range(width):
@@ -135,6 +136,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                                               flame, step)
                     vf[p] = vel
                     xf[p] = pos
+        if wp.static(directed):
+            base_out[flame] = base
 
     return step_flames
 
@@ -178,9 +181,10 @@ class FusedStepper(RecordedStepper):
         kernel = self.step_kernel(model.topology, control.directed)
         self._use([
             wp.launch(kernel, dim=hi - lo,
-                      inputs=[0, model.point_free, model.rest_points, wp.float64(dt), flame_inputs(control, lo, hi),
-                              control.curves_slice(lo, hi), state.clock],
-                      outputs=[state.f[lo:hi], step_outputs(state, lo, hi)], device=model.device, record_cmd=True)
+                      inputs=[0, model.point_free, model.rest_points, model.offsets_device[lo:hi], wp.float64(dt),
+                              flame_inputs(control, lo, hi), control.curves_slice(lo, hi), state.clock],
+                      outputs=[state.f[lo:hi], step_outputs(state, lo, hi), control.base[lo:hi]],
+                      device=model.device, record_cmd=True)
             for lo, hi in pairwise(bounds) if hi > lo
         ])
 

@@ -47,7 +47,7 @@ from typing import Any
 
 import warp as wp
 
-from .direct import Curves, base_pose, directed_step
+from .direct import Curves, directed_step
 from .integrate import Flame, FlameInputs, air_drag, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
@@ -172,7 +172,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`), a block stepping ``turns``
     flames in turn; compiled once per grid, ``turns`` and ``directed``: with moving bases, curves and
-    drag (:mod:`.direct`), each step reading the flame's parameters at its middle and its base's pose at
+    drag (:mod:`.direct`; ``base_out`` holds each base's world translation, read at the start and
+    written at the end), each step reading the flame's parameters at its middle and its base's pose at
     its end, every lane alike, and its points taking :func:`~.integrate.step_moving_point` and
     :func:`~.integrate.pinned_point`.
 
@@ -202,6 +203,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         # Model:
         point_free: wp.array(dtype=float),
         rest_points: wp.array(dtype=wp.vec3),
+        offsets: wp.array(dtype=wp.vec3d),
         dt: wp.float64,
         # Data in:
         flames_in: FlameInputs,
@@ -212,6 +214,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         v_out: wp.array2d(dtype=wp.vec3),
         first_nonfinite_out: wp.array(dtype=wp.int64),
         failed_out: wp.array(dtype=wp.int32),
+        base_out: wp.array(dtype=wp.vec3d),
     ):
         """Advance ``turns`` flames in turn by ``n_steps`` steps each (see :func:`step_flames_tiled`)."""
         block, lane = wp.tid()
@@ -254,10 +257,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             props = load_flame(flames_in, flame)
             constants = props
             gain = h * props.inv_mass
-            path, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
+            base, spin, shift = wp.vec3d(base_out[flame]), wp.quat_identity(), wp.vec3(0.0)
             decay, drift = float(1.0), wp.vec3(0.0)
-            if wp.static(directed):
-                path, spin = base_pose(curves_in, flame, wp.float64(start) * dt)
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
@@ -266,8 +267,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     gain = h * props.inv_mass
                     decay, drift = air_drag(props.drag, props.air, gain)
                     windy = wind_is_on(step, dt, props.phase, props.on, props.off)
-                    shift = wp.vec3(end - path)
-                    path = end
+                    end = offsets[flame] + end
+                    shift = wp.vec3(end - base)
+                    base = end
                 else:
                     if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
                         gate_wind(gates, step, dt, props, lane, lanes)
@@ -295,6 +297,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                                                   ok, first_nonfinite_out, failed_out, flame, step)
                     wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
             store_flame(states, n_steps % 2, x_out, v_out, flame, lane, lanes)
+            if wp.static(directed):
+                if lane == 0:
+                    base_out[flame] = base
 
     return step_flames_tiled
 
@@ -393,9 +398,10 @@ class TiledStepper(RecordedStepper):
         def record(turns: int):
             return wp.launch_tiled(
                 step_flames_tiled(*model.topology.grid, turns, control.directed), dim=[-(-model.n_flames // turns)],
-                inputs=[0, model.point_free, model.rest_points, wp.float64(dt), control.flames, control.curves,
-                        state.clock],
-                outputs=[state.x, state.v, state.first_nonfinite, state.failed], block_dim=self.block_dim,
+                inputs=[0, model.point_free, model.rest_points, model.offsets_device, wp.float64(dt), control.flames,
+                        control.curves, state.clock],
+                outputs=[state.x, state.v, state.first_nonfinite, state.failed, control.base],
+                block_dim=self.block_dim,
                 device=model.device, record_cmd=True)
 
         self._use([record(1)])

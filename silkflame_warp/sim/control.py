@@ -87,7 +87,8 @@ class Control:
         turn: ``(n_flames,)`` quat, each base's rotation (after a reset, and for the reference variant
             at the end of each step: it writes this, ``shift`` and ``base`` as it goes).
         shift: ``(n_flames,)`` vec3, each base's move over the last step, metres.
-        base: ``(n_flames,)`` vec3d, each base's world translation: its offset plus its motion's path.
+        base: ``(n_flames,)`` vec3d, each base's world translation now: its offset plus its motion's path,
+            kept by the directed steps (each call starts from it and leaves it at its end).
         directed: Whether the steps must evaluate curves, moving bases or drag.
         layout: Counts the curve table's reallocations.
     """
@@ -253,6 +254,11 @@ class Control:
         self.turn.assign(rotation.astype(np.float32))
         self.base.assign(translation)
         self.shift.zero_()
+
+    def continue_bases(self, other: Control) -> None:
+        """Take the bases' poses where ``other``'s are now (the same flames), to step on from there."""
+        for name in ("base", "turn", "shift"):
+            wp.copy(getattr(self, name), getattr(other, name))
 
     def move_bases(self, t: float, frame_dt: float, translation, rotation=None, flames=None) -> None:
         """Key the bases of ``flames`` (default: all) to reach ``translation`` (world, metres) and ``rotation``

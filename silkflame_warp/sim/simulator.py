@@ -235,7 +235,8 @@ class Simulator:
         """Every flame's base now (at :attr:`time`), world space: ``(translation, rotation)``, ``(n_flames, 3)``
         float64 metres and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z, w)``. A point of
         :meth:`positions` ``(local=True)`` ``p`` is at ``translation + rotate(rotation, p)`` in the world."""
-        return self.control.base_poses(self.time)
+        translation, rotation = self.control.base_poses(self.time)
+        return (host_copy(self.control.base) if self.control.directed else translation), rotation
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of ``scene.substeps`` integration steps each.
@@ -305,6 +306,7 @@ class Simulator:
         other = Simulator(scene, device=self.device, variant=variant)
         other.control.set_values(scene.resolve_params(self.params))
         other.control.set_curves(self.control.keyed)
+        other.control.continue_bases(self.control)
         other.state.assign(self.state)
         other.frame = self.frame
         other.control.continue_colliders(self.control)
@@ -365,11 +367,8 @@ class Simulator:
         if local:
             _, rotation = self.base_poses()
             return quat_rotate(quat_conjugate(rotation)[:, None, :], self._read("x", self.state.x)).astype(np.float32)
-        translation = self.control.base_translation(self.time) if self.control.directed else self.model.offsets
         if self.device.is_cpu:
-            return (self.state.x.numpy() + translation[:, None, :]).astype(np.float32)
-        if self.control.directed:
-            self.control.base.assign(translation)
+            return (self.state.x.numpy() + self.control.base.numpy()[:, None, :]).astype(np.float32)
         return self._read("world", self.state.x, fill=self._add_bases)  # on CUDA, added on the device
 
     def _add_bases(self, world: wp.array, lo: int, hi: int) -> None:
