@@ -95,8 +95,10 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         props = load_flame(flames_in, flame)
         constants = props
         gain = h * props.inv_mass
-        base, turn, shift = wp.vec3d(base_out[flame]), wp.quat_identity(), wp.vec3(0.0)
+        base, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
         decay, drift = float(1.0), wp.vec3(0.0)
+        if wp.static(directed):  # where the last call left the base
+            base = wp.vec3d(base_out[flame])
         for p in range(n_points):
             ff[p] = wp.vec3(0.0)
         for i in range(n_steps):

@@ -257,8 +257,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             props = load_flame(flames_in, flame)
             constants = props
             gain = h * props.inv_mass
-            base, spin, shift = wp.vec3d(base_out[flame]), wp.quat_identity(), wp.vec3(0.0)
+            base, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
             decay, drift = float(1.0), wp.vec3(0.0)
+            if wp.static(directed):  # where the last call left the base
+                base = wp.vec3d(base_out[flame])
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
