@@ -1,4 +1,5 @@
-"""The preview camera: a pinhole :class:`Camera`, its framings, and the box that holds a scene's flames."""
+"""The preview camera: a pinhole :class:`Camera`, its framings, and the box that holds a scene's flames
+(wherever their motion takes them)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.params import Cloth, ParamError, check_real
+from ..core.params import Cloth, Curve, ParamError, check_real
 from ..core.scene import Scene
 
-__all__ = ["DEFAULT_FOV", "DEFAULT_VIEW", "Camera", "flame_bounds"]
+__all__ = ["DEFAULT_FOV", "DEFAULT_VIEW", "Camera", "flame_bounds", "scene_bounds"]
 
 DEFAULT_FOV = 40.0
 """Vertical field of view of the default framing, degrees."""
@@ -71,6 +72,22 @@ class Camera:
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit ``(right, up, forward)`` vectors of the camera, a right-handed view frame."""
         return _basis(np.subtract(self.target, self.position), np.asarray(self.up))
+
+    def project(self, points, width: int, height: int) -> np.ndarray:
+        """Where world ``points`` ``(..., 3)`` fall in an image of ``width`` x ``height`` pixels, as the
+        renderer projects them: ``(..., 3)`` float64 ``(column, row, depth)``, pixels from the image's
+        top-left corner (x right, y down; pixel ``(i, j)`` has its centre at ``(i + 0.5, j + 0.5)``) and
+        metres along the view direction (a point at depth <= 0 is behind the eye: column and row 0)."""
+        right, up, forward = self.basis()
+        d = np.asarray(points, dtype=np.float64) - np.asarray(self.position)
+        z = d @ forward
+        ahead = z > 0.0
+        safe = np.where(ahead, z, 1.0)
+        ndc_x = self.focal * (d @ right) / (width / height * safe)
+        ndc_y = self.focal * (d @ up) / safe
+        column = np.where(ahead, (0.5 + 0.5 * ndc_x) * width, 0.0)
+        row = np.where(ahead, (0.5 - 0.5 * ndc_y) * height, 0.0)
+        return np.stack([column, row, z], axis=-1)
 
     @classmethod
     def parse(cls, text: str) -> Camera:
@@ -167,8 +184,9 @@ class Camera:
 
     @classmethod
     def for_scene(cls, scene: Scene, aspect: float, **kwargs) -> Camera:
-        """The default framing of a scene's flames (:meth:`for_flames`)."""
-        return cls.for_flames(scene.cloth, scene.offsets, aspect, **kwargs)
+        """The default framing of a scene's flames, wherever its motion takes them (:func:`scene_bounds`);
+        for flames that stand still and upright, :meth:`for_flames` at their offsets."""
+        return cls.framing(*scene_bounds(scene), aspect, **kwargs)
 
 
 def _basis(forward: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,10 +206,58 @@ def flame_bounds(cloth: Cloth, offsets) -> tuple[np.ndarray, np.ndarray]:
     Returns:
         ``(lo, hi)``, opposite corners, float64 metres.
     """
+    lo, hi = _flame_box(cloth)
+    offsets = np.asarray(offsets, dtype=np.float64)
+    return offsets.min(axis=0) + lo, offsets.max(axis=0) + hi
+
+
+def _flame_box(cloth: Cloth) -> tuple[np.ndarray, np.ndarray]:
+    """The box :func:`flame_bounds` allows one upright flame, relative to its base, metres."""
     spacing = float(cloth.spacing)
     half = (cloth.width - 1) * spacing / 2.0
     height = (cloth.height - 1) * spacing
-    lo = np.array([-half - 0.1 * height, 0.0, -0.7 * height])
-    hi = np.array([half + 0.1 * height, 1.5 * height, 0.2 * height])
-    offsets = np.asarray(offsets, dtype=np.float64)
-    return offsets.min(axis=0) + lo, offsets.max(axis=0) + hi
+    return (np.array([-half - 0.1 * height, 0.0, -0.7 * height]),
+            np.array([half + 0.1 * height, 1.5 * height, 0.2 * height]))
+
+
+def scene_bounds(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """A world box that holds every flame of ``scene`` wherever its motion takes it.
+
+    Each base ranges over its offset plus its motion path's keys (``"smooth"`` runs monotonically
+    between them, so it passes none). An upright flame that never turns gets :func:`flame_bounds`'s
+    box about its base. One that turns about Y alone gets that box's height and its reach across
+    (its farthest corner from the Y axis) in X and Z; one that turns otherwise, its reach (the
+    farthest corner) every way, since buoyancy lifts its cloth whichever way its base faces. For
+    flames that stand still and upright, this is :func:`flame_bounds` at their offsets.
+
+    Returns:
+        ``(lo, hi)``, opposite corners, float64 metres.
+    """
+    curves = scene.curves()
+    n = scene.n_flames
+    low, high = np.zeros((n, 3)), np.zeros((n, 3))
+    for f, path in _each_flame(curves.get("path")):
+        low[f], high[f] = path.extremes()
+    tilted, turned = scene.orient[:, [0, 2]].any(axis=1), scene.orient[:, 1] != 0.0
+    for f, rotate in _each_flame(curves.get("rotate")):
+        tilted[f] |= bool(rotate.values[:, [0, 2]].any())
+        turned[f] = True
+    offsets = scene.offsets
+    if not (tilted | turned).any():
+        return flame_bounds(scene.cloth, np.concatenate([offsets + low, offsets + high]))
+    box_lo, box_hi = _flame_box(scene.cloth)
+    corner = np.maximum(-box_lo, box_hi)
+    across, reach = float(np.hypot(corner[0], corner[2])), float(np.linalg.norm(corner))
+    yawed = np.array([box_lo, box_hi]) * [0.0, 1.0, 0.0] + np.array([-across, across])[:, None] * [1.0, 0.0, 1.0]
+    lo = np.where(tilted[:, None], -reach, np.where(turned[:, None], yawed[0], box_lo)) + offsets + low
+    hi = np.where(tilted[:, None], reach, np.where(turned[:, None], yawed[1], box_hi)) + offsets + high
+    return lo.min(axis=0), hi.max(axis=0)
+
+
+def _each_flame(curve: Curve | tuple | None):
+    """``(flames, curve)`` for each curve of a key (one for all, or one or None per flame): the index of
+    the flame it drives, or a slice of them all for one for all."""
+    if isinstance(curve, Curve):
+        yield slice(None), curve
+    elif curve is not None:
+        yield from ((f, c) for f, c in enumerate(curve) if c is not None)

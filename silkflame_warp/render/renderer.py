@@ -10,10 +10,11 @@ Topology`, the flames' offsets and a :class:`~silkflame_warp.core.look.Look`), w
   all visible, interiors empty.
 * ``"cloth"``: the opaque cloth checker texture, with a depth buffer.
 
-Each :meth:`Renderer.render` takes the frame: the points' local positions (a Warp array on the
-renderer's device, such as a simulator's ``state.x``, read in place; or a NumPy array, uploaded)
-and, where the look needs them, velocities (for the flame lights), temperatures (the heat model)
-and collider geometry. Every step runs as Warp kernels on the renderer's device (see
+Each :meth:`Renderer.render` takes the frame: the points' positions relative to their flame's
+base, in world axes (a Warp array on the renderer's device, such as a simulator's ``state.x``, read
+in place; or a NumPy array, uploaded), where the bases are now if they move (default: the
+offsets), and, where the look needs them, velocities (for the flame lights), temperatures (the
+heat model) and collider geometry. Every step runs as Warp kernels on the renderer's device (see
 :mod:`silkflame_warp.kernels.raster`); only the finished image is copied to the host. Device
 buffers are allocated in the constructor (those that receive NumPy input, at the first such frame).
 :class:`~silkflame_warp.pipeline.sim_render.SimulatorRenderer` draws a running simulator's frames.
@@ -124,7 +125,8 @@ class Renderer:
 
     Args:
         topology: The cloth every flame shares.
-        offsets: ``(n_flames, 3)`` world position of each flame's local origin, metres.
+        offsets: ``(n_flames, 3)`` world position of each flame's local origin, metres: where
+            :meth:`render` places the flames unless a frame gives its own ``bases``.
         look: The flames' look: per-flame textures, whether textured, lights, heat model
             (``heat_base``), colliders and ground.
         width: Image width, pixels, 1..16384.
@@ -201,6 +203,7 @@ class Renderer:
                                        if self._heat else np.zeros(1, np.float32), dtype=float)
             self._no_temperature = wp.zeros((1, 1), dtype=float)  # what a look without heat passes: never read
         self._uploads: dict[str, wp.array] = {}  # device copies of NumPy inputs, by argument
+        self._bases: np.ndarray | None = None  # where the last frame put the flames, if not at the offsets
         self.camera = camera or Camera.for_flames(topology.cloth, self.offsets, self.width / self.height)
 
     def _set_flames(self, topology: Topology, offsets, look: Look) -> None:
@@ -271,7 +274,7 @@ class Renderer:
 
     @property
     def camera(self) -> Camera:
-        """The view. Setting it updates the flames' offsets relative to the eye on the device."""
+        """The view. Setting it updates the flames' bases relative to the eye on the device."""
         return self._camera
 
     @camera.setter
@@ -280,14 +283,35 @@ class Renderer:
             raise ParamError(f"camera must be a Camera, not {type(camera).__name__}")
         self._camera = camera
         self._view = camera_view(camera, self.width / self.height)
-        # offset - eye in float64, then float32: precision does not depend on the layout's size
-        self._rel_offsets.assign((self.offsets - np.asarray(camera.position)).astype(np.float32))
+        self._place_bases(self._bases)
 
-    def render(self, state_x=None, state_v=None, temperature=None, colliders=None) -> np.ndarray:
+    def _place_bases(self, bases: np.ndarray | None) -> None:
+        """Write the flames' bases (None: their offsets) relative to the eye into the device array the
+        kernels read, in place."""
+        self._bases = bases
+        # base - eye in float64, then float32: precision does not depend on the layout's size
+        where = self.offsets if bases is None else bases
+        self._rel_offsets.assign((where - np.asarray(self._camera.position)).astype(np.float32))
+
+    def _check_bases(self, bases) -> np.ndarray | None:
+        """``bases`` as ``(n_flames, 3)`` float64, or None."""
+        if bases is None:
+            return None
+        try:
+            b = np.asarray(bases, dtype=np.float64)
+        except (TypeError, ValueError):
+            b = np.zeros(0)
+        if b.shape != (self.n_flames, 3) or not np.isfinite(b).all():
+            raise ParamError(f"bases: shape {b.shape}; must be ({self.n_flames}, 3) finite numbers, each flame's "
+                             "base in the world, metres")
+        return b
+
+    def render(self, state_x=None, state_v=None, temperature=None, colliders=None, bases=None) -> np.ndarray:
         """Draw one image of the flames at ``state_x``.
 
         Args:
-            state_x: ``(n_flames, n_points)`` vec3 local positions, metres: a Warp array on the
+            state_x: ``(n_flames, n_points)`` vec3 positions relative to each flame's base, in world
+                axes, metres (a still, upright flame's local positions): a Warp array on the
                 renderer's device (such as a simulator's ``state.x``, read in place) or a
                 ``(n_flames, n_points, 3)`` NumPy array (uploaded).
             state_v: Matching velocities, m/s, for the flame lights (read only where they light
@@ -297,6 +321,10 @@ class Renderer:
             colliders: ``(a, b, radius)``, where the look's colliders are now (as
                 :meth:`~silkflame_warp.Simulator.collider_geometry` gives them): world segment ends
                 ``(n_colliders, 3)`` and radii, metres; needed by a look with colliders.
+            bases: ``(n_flames, 3)`` world translation of each flame's base in this frame, metres (as
+                :meth:`~silkflame_warp.Simulator.base_poses` gives them); default: the offsets. The
+                flames and their lights are drawn there; a later frame without ``bases`` is drawn at the
+                offsets again.
 
         Returns:
             ``(height, width, 3)`` uint8 RGB, row 0 the top, or ``(height, width, 4)`` RGBA when
@@ -306,10 +334,10 @@ class Renderer:
             ParamError: No positions, an input of the wrong shape, type or device, or one the look
                 needs missing.
         """
-        return self._draw(*self._frame(state_x, state_v, temperature, colliders), None)
+        return self._draw(*self._frame(state_x, state_v, temperature, colliders, bases), None)
 
-    def render_motion(self, next_x, state_x=None, state_v=None, temperature=None,
-                      colliders=None) -> tuple[np.ndarray, np.ndarray]:
+    def render_motion(self, next_x, state_x=None, state_v=None, temperature=None, colliders=None,
+                      bases=None) -> tuple[np.ndarray, np.ndarray]:
         """Draw one image and the screen-space motion of every pixel to the flames at ``next_x``.
 
         Each vertex's motion is the difference of its projections at ``state_x`` and ``next_x``;
@@ -318,11 +346,13 @@ class Renderer:
         weighted like their colours. Needs a renderer made with ``motion_vectors=True``.
 
         Args:
-            next_x: Local positions at the later time, shaped and placed like ``state_x``.
+            next_x: Positions at the later time, shaped like ``state_x`` and relative to the same
+                ``bases`` (add the bases' own motion to them).
             state_x: As for :meth:`render`.
             state_v: As for :meth:`render`.
             temperature: As for :meth:`render`.
             colliders: As for :meth:`render`.
+            bases: As for :meth:`render`.
 
         Returns:
             ``(image, motion)``: the image :meth:`render` would return, and ``(height, width, 2)``
@@ -331,14 +361,15 @@ class Renderer:
         if not self.motion_vectors:
             raise ParamError("render_motion() needs a Renderer made with motion_vectors=True")
         next_x = self._device_array(next_x, "next_x")
-        image = self._draw(*self._frame(state_x, state_v, temperature, colliders), next_x)
+        image = self._draw(*self._frame(state_x, state_v, temperature, colliders, bases), next_x)
         m = self._buffers.motion.numpy()
         weight = m[..., 2:]
         motion = np.divide(m[..., :2], weight, out=np.zeros_like(m[..., :2]), where=weight > 0.0)
         return image, motion.astype(np.float32)
 
-    def _frame(self, state_x, state_v, temperature, colliders) -> tuple:
-        """The inputs of one frame as device arrays (colliders: host arrays), those the look needs checked."""
+    def _frame(self, state_x, state_v, temperature, colliders, bases) -> tuple:
+        """The inputs of one frame as device arrays (colliders, bases: host arrays), those the look needs
+        checked."""
         if state_x is None:
             raise ParamError("render() needs state_x, the positions to draw (such as a simulator's state.x)")
         x = self._device_array(state_x, "state_x")
@@ -352,7 +383,7 @@ class Renderer:
             t = self._device_array(temperature, "temperature", wp.float32)
         if self.look.colliders:
             colliders = self._collider_arrays(colliders)
-        return x, v, t, colliders
+        return x, v, t, colliders, self._check_bases(bases)
 
     def _device_array(self, value, name: str, dtype=wp.vec3) -> wp.array:
         """``value`` as a ``(n_flames, n_points)`` array on the device: a Warp array as it is, a NumPy
@@ -393,8 +424,10 @@ class Renderer:
                              f"their geometry (a, b, radius): ({c}, 3), ({c}, 3) and ({c},) arrays")
         return a, b, r
 
-    def _draw(self, x, v, temperature, colliders, next_x) -> np.ndarray:
+    def _draw(self, x, v, temperature, colliders, bases, next_x) -> np.ndarray:
         buf, view = self._buffers, self._view
+        if bases is not None or self._bases is not None:
+            self._place_bases(bases)
         launch_project_points(x, self._rel_offsets, view, buf)
         motion = next_x is not None
         if motion:
