@@ -50,9 +50,10 @@ def bake_flipbook(scene: Scene | str | os.PathLike, out: str | os.PathLike, *, f
             stiffness, mass, buoyancy and wind (about +-20 %, from the scene's seed) and take the following
             textures, keeping the wind period.
         camera: A :class:`~silkflame_warp.render.camera.Camera` or ``"px,py,pz:tx,ty,tz[:fov]"``, relative to
-            the flame's base (its local frame); default: looking along :data:`~.framing.FLIPBOOK_VIEW`, the
-            nearest that frames the visible flame in every frame of every variant, with
-            :data:`~.framing.CELL_PADDING` clear around it.
+            the flame's base (its local frame; for a flame whose base moves or turns, its offset, in world
+            axes, and the flame is drawn where its motion takes it); default: looking along
+            :data:`~.framing.FLIPBOOK_VIEW`, the nearest that frames the visible flame in every frame of every
+            variant, with :data:`~.framing.CELL_PADDING` clear around it.
         premultiplied: Store premultiplied colour instead of straight.
         bits: 8 or 16 bits per channel, for both atlases.
         fps: Playback rate written to the sidecar; default real time (frames / duration).

@@ -65,7 +65,8 @@ def fit_camera(visible: list[Callable[[np.ndarray], np.ndarray]], frames: Iterab
 
     Args:
         visible: Per variant, its :func:`visible_samples` function.
-        frames: ``(variant, positions)`` of every frame to frame, local positions.
+        frames: ``(variant, positions)`` of every frame to frame, positions relative to the variant's
+            offset (:func:`~.record.record`).
         cell: ``(width, height)`` of a cell, pixels; :data:`CELL_PADDING` of it is kept clear.
     """
     cell_w, cell_h = cell

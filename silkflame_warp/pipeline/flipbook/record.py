@@ -1,6 +1,9 @@
 """Recording a flipbook's flames: the variants to simulate (:func:`bake_scene`), the frames to keep
 (:func:`frame_span`), the recording itself (:func:`record`) and positions at any time between its
-frames (:meth:`Recording.at`, linear between the two around it)."""
+frames (:meth:`Recording.at`, linear between the two around it).
+
+Flames whose bases move or turn are recorded where they go, relative to their offsets: a carried
+flame travels across its cells, and trails as it does."""
 
 from __future__ import annotations
 
@@ -11,6 +14,7 @@ import numpy as np
 
 from ...core.params import FlameParams, ParamError
 from ...core.scene import Scene
+from ...core.transforms import quat_rotate
 from ...sim.simulator import Simulator
 from ...textures import N_FLAME_TEXTURES
 from ..export import simulate
@@ -23,11 +27,12 @@ MAX_RECORDING_BYTES = 2e9
 
 
 def bake_scene(scene: Scene, indices: list[int], variants: int) -> tuple[Scene, dict[str, np.ndarray]]:
-    """The flames to simulate, where they stand in the scene (colliders act the same), and their
-    per-flame parameters.
+    """The flames to simulate, where they stand in the scene (colliders act the same) and how they are
+    turned and move there, and their per-flame parameters (at time 0; the keyed ones keep their curves).
 
     With ``variants > 1``, variant 0 is flame ``indices[0]`` itself; the others draw their
-    stiffness, mass, buoyancy and wind (from the scene's seed) and take the following textures.
+    stiffness, mass, buoyancy and wind (from the scene's seed; not those keyed over time) and take
+    the following textures.
     """
     resolved = scene.resolve_params(scene.params)
     picked = {name: values[indices] for name, values in resolved.items()}
@@ -40,11 +45,14 @@ def bake_scene(scene: Scene, indices: list[int], variants: int) -> tuple[Scene, 
         picked["wind"][1:] *= rng.uniform(0.8, 1.2, (variants - 1, 1))
         picked["wind"][1:, 0] += rng.uniform(-0.3, 0.3, variants - 1) * np.linalg.norm(picked["wind"][0])
         textures = (textures[0] + np.arange(variants)) % N_FLAME_TEXTURES
-    n = len(textures)
-    offsets = scene.offsets[np.repeat(indices, n // len(indices))]
-    sim_scene = Scene(offsets=offsets, params=FlameParams(**picked), cloth=scene.cloth, frame_dt=scene.frame_dt,
-                      substeps=scene.substeps, seed=scene.seed, name=scene.name, textures=textures,
-                      heat=scene.heat, colliders=scene.colliders, lights=False, ground=False)
+    flames = np.repeat(indices, len(textures) // len(indices))  # the scene's flame each one simulates
+    keyed = {name: tuple(c[i] for i in flames) if isinstance(c, tuple) else c
+             for name, c in scene.params.curves().items()}
+    motion = tuple(scene.motion[i] for i in flames) if isinstance(scene.motion, tuple) else scene.motion
+    sim_scene = Scene(offsets=scene.offsets[flames], params=FlameParams(**{**picked, **keyed}), cloth=scene.cloth,
+                      frame_dt=scene.frame_dt, substeps=scene.substeps, seed=scene.seed, name=scene.name,
+                      textures=textures, heat=scene.heat, colliders=scene.colliders, lights=False, ground=False,
+                      orient=scene.orient[flames], motion=motion)
     return sim_scene, sim_scene.resolve_params(sim_scene.params)
 
 
@@ -114,15 +122,20 @@ def _too_long(options: Options, k_variants: int, memory: float) -> str:
 
 
 def record(sim: Simulator, first: int, last: int, heat: bool) -> Recording:
-    """Local positions (and temperatures) of every flame at every frame ``first..last``: the frame loop
-    (:func:`~silkflame_warp.pipeline.export.simulate`) with a sink that keeps each frame."""
+    """Positions relative to each flame's offset (and temperatures) of every flame at every frame
+    ``first..last``: the frame loop (:func:`~silkflame_warp.pipeline.export.simulate`) with a sink that
+    keeps each frame. For flames that stand still and upright, the positions are their local ones, as
+    simulated; for flames that move or turn, their bases' moves from their offsets and their turns
+    are added (in float64)."""
     sim.step(first)
     n = last - first + 1
     positions = np.empty((n, sim.n_flames, sim.scene.cloth.n_points, 3), np.float32)
     temperatures = np.empty((n, sim.n_flames, sim.scene.cloth.n_points), np.float32) if heat else None
 
+    placed = sim.control.directed or sim.scene.orient.any()
+
     def keep(index: int, frame: dict) -> None:
-        positions[index] = frame["positions"]
+        positions[index] = _from_offsets(sim, frame["positions"]) if placed else frame["positions"]
         if heat:
             temperatures[index] = frame["temperatures"]
 
@@ -130,12 +143,20 @@ def record(sim: Simulator, first: int, last: int, heat: bool) -> Recording:
     return Recording(positions, temperatures, first)
 
 
+def _from_offsets(sim: Simulator, local: np.ndarray) -> np.ndarray:
+    """Local positions ``(n_flames, n_points, 3)`` of ``sim`` now, relative to the flames' offsets in world
+    axes: turned and moved as their bases are."""
+    translation, rotation = sim.base_poses()
+    return (translation - sim.scene.offsets)[:, None, :] + quat_rotate(rotation[:, None, :], local)
+
+
 @dataclass(frozen=True)
 class Recording:
     """Every frame kept of every variant.
 
     Attributes:
-        positions: ``(frames, variants, n_points, 3)`` float32 local positions, metres.
+        positions: ``(frames, variants, n_points, 3)`` float32 positions relative to each flame's offset,
+            metres (:func:`record`).
         temperatures: ``(frames, variants, n_points)`` float32 kelvins, or None without heat.
         first: The simulated frame of ``positions[0]``.
     """
