@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from silkflame_warp.core.transforms import IDENTITY, euler_xyz, quat_matrix, quat_multiply, quat_rotate, slerp
+from silkflame_warp.core.transforms import (
+    IDENTITY,
+    euler_xyz,
+    quat_euler_xyz,
+    quat_matrix,
+    quat_multiply,
+    quat_rotate,
+    slerp,
+)
 
 
 def test_euler_xyz_is_usds_rotate_xyz(rng):
@@ -37,3 +45,19 @@ def test_slerp_turns_at_a_steady_rate_the_short_way():
     angles = np.degrees(np.arctan2(-turned[:, 2], turned[:, 0]))
     np.testing.assert_allclose(angles, 10.0 + 120.0 * s, atol=1e-9)
     np.testing.assert_allclose(slerp(q0, q0, 0.3), q0, atol=1e-12)
+
+
+def test_quat_euler_xyz_inverts_euler_xyz(rng):
+    angles = np.concatenate([rng.uniform(-180.0, 180.0, (50, 3)) * [1.0, 0.5, 1.0],  # inside the principal ranges
+                             [[30.0, 90.0, 0.0], [-20.0, -90.0, 0.0], [0.0, 0.0, 180.0 - 1e-9]]])
+    q = euler_xyz(angles)
+    np.testing.assert_allclose(quat_euler_xyz(q), angles, atol=1e-6)
+    np.testing.assert_allclose(quat_euler_xyz(-q), angles, atol=1e-6)  # either sign of a quaternion
+    wide = rng.uniform(-720.0, 720.0, (50, 3))  # any angles: the same rotation back
+    back = quat_euler_xyz(euler_xyz(wide))
+    assert (np.abs(back) <= np.array([180.0, 90.0, 180.0]) + 1e-9).all()
+    np.testing.assert_allclose(quat_matrix(euler_xyz(back)), quat_matrix(euler_xyz(wide)), atol=1e-9)
+    np.testing.assert_allclose(quat_euler_xyz(euler_xyz(wide), near=wide + rng.uniform(-20.0, 20.0, (50, 3))),
+                               wide, atol=1e-6)  # near the angles a turn is followed by: those angles
+    np.testing.assert_allclose(quat_euler_xyz(euler_xyz([0.0, 190.0, 0.0]), near=[0.0, 170.0, 0.0]),
+                               [0.0, 190.0, 0.0], atol=1e-9)  # past the principal range, not back round

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["IDENTITY", "euler_xyz", "quat_conjugate", "quat_matrix", "quat_multiply", "quat_rotate", "slerp"]
+__all__ = ["IDENTITY", "euler_xyz", "quat_conjugate", "quat_euler_xyz", "quat_matrix", "quat_multiply", "quat_rotate",
+           "slerp"]
 
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 """The rotation that turns nothing."""
@@ -28,6 +29,35 @@ def euler_xyz(degrees) -> np.ndarray:
     degrees = np.asarray(degrees, dtype=np.float64)
     qx, qy, qz = (_axis_quat(k, degrees[..., k]) for k in range(3))
     return quat_multiply(qz, quat_multiply(qy, qx))
+
+
+def quat_euler_xyz(q, near=None) -> np.ndarray:
+    """Euler angles ``(..., 3)`` in degrees, order XYZ (see the module docstring), of unit quaternions
+    ``(..., 4)``: the inverse of :func:`euler_xyz`.
+
+    Args:
+        q: The rotations.
+        near: Angles ``(..., 3)``, degrees, or None. Without it, each angle is in -180..180 and the one
+            about Y in -90..90. With it, of the angles that give the same rotation (each one's turns
+            of 360, and ``(x + 180, 180 - y, z + 180)``), those nearest these: what keeps a turn that is
+            followed frame by frame from jumping a whole turn at +-180 degrees.
+
+    At Y = +-90 degrees (gimbal lock) X and Z turn about the same axis; Z is taken as 0 there.
+    """
+    m = quat_matrix(q)
+    cos_y = np.hypot(m[..., 0, 0], m[..., 1, 0])
+    locked = cos_y < 1e-9
+    x = np.where(locked, np.arctan2(-m[..., 1, 2], m[..., 1, 1]), np.arctan2(m[..., 2, 1], m[..., 2, 2]))
+    y = np.arctan2(-m[..., 2, 0], cos_y)
+    z = np.where(locked, 0.0, np.arctan2(m[..., 1, 0], m[..., 0, 0]))
+    angles = np.degrees(np.stack([x, y, z], axis=-1))
+    if near is None:
+        return angles
+    near = np.asarray(near, dtype=np.float64)
+    choices = np.stack([angles, angles * [1.0, -1.0, 1.0] + [180.0, 180.0, 180.0]])
+    choices = choices - 360.0 * np.round((choices - near) / 360.0)  # each angle within half a turn of near
+    second = np.abs(choices[1] - near).sum(axis=-1) < np.abs(choices[0] - near).sum(axis=-1)
+    return np.where(second[..., None], choices[1], choices[0])
 
 
 def quat_multiply(a, b) -> np.ndarray:
