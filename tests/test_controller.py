@@ -125,3 +125,51 @@ def test_hold_file_refuses_a_file_without_side_files(tmp_path):
 
     with pytest.raises(ParamError, match=r"hold .*x\.npz: unknown kind of file '\.npz'"):
         hold_file(tmp_path / "x.npz")
+
+
+def test_the_hand_carries_the_chosen_flame_which_trails():
+    """Carrying flame 1 to the right at 3 m/s: its base goes where the hand goes, the other bases stay, drag
+    comes on for it alone, and its tip lags behind, as a still flame's does not; then the hand turns it."""
+    from silkflame_warp import Cloth, FlameParams
+    from silkflame_warp.app.controller import CARRY_DRAG
+    from silkflame_warp.core.transforms import euler_xyz
+
+    control = ViewerController(Scene.grid(4, FlameParams(wind=(0.0, 0.0, 0.0)), cloth=Cloth(width=4, height=6)),
+                               device="cpu")
+    bases = control.sim.base_poses()[0].copy()
+    assert not control.set_hand(True, carry=4) and "carry = 4: must be a flame index 0..3" in control.message
+    assert control.set_hand(True, carry=1) and control.carried == 1 and control.hand is None
+    np.testing.assert_array_equal(control.grip[0], bases[1])
+    np.testing.assert_array_equal(control.sim.params.drag, [0.0, CARRY_DRAG, 0.0, 0.0])
+    control.run()
+    for k in range(1, 21):  # 5 frames a tick
+        control.move_hand(bases[1] + [0.15 * k, 0.0, 0.0])
+        control.tick(0.05)
+    moved = control.sim.base_poses()[0]
+    np.testing.assert_allclose(moved[1], bases[1] + [3.0, 0.0, 0.0], rtol=0.0, atol=1e-12)
+    np.testing.assert_array_equal(np.delete(moved, 1, axis=0), np.delete(bases, 1, axis=0))
+    world = control.sim.positions()
+    tip = control.sim.model.topology.n_points - 1  # a corner of the top row
+    lag = (world[:, tip, 0] - moved[:, 0]) - (world[0, tip, 0] - moved[0, 0])  # against flame 0's, still
+    assert lag[1] < -0.5 and np.abs(lag[[2, 3]]).max() < 1e-5
+    turn = euler_xyz([0.0, 0.0, 20.0])
+    control.move_hand(bases[1] + [3.0, 0.0, 0.0], rotation=turn)
+    control.tick(0.05)
+    rotation = control.sim.base_poses()[1][1]
+    np.testing.assert_allclose(rotation * np.sign(rotation[3]), turn, atol=1e-12)
+    control.set_hand(False)
+    assert control.carried is None and control.grip is None
+    control.tick(0.05)
+    np.testing.assert_allclose(control.sim.base_poses()[0][1], bases[1] + [3.0, 0.0, 0.0], atol=1e-12)  # it stays
+
+
+def test_reset_grips_the_carried_flame_where_the_scene_puts_it(torch):
+    torch.set_hand(True, carry=0)
+    torch.run()
+    torch.move_hand([2.0, 1.0, 0.0])
+    torch.tick(0.05)
+    torch.reset()
+    np.testing.assert_array_equal(torch.sim.base_poses()[0], torch.sim.scene.offsets)
+    np.testing.assert_array_equal(torch.grip[0], torch.sim.scene.offsets[0])
+    torch.tick(0.05)
+    np.testing.assert_array_equal(torch.sim.base_poses()[0], torch.sim.scene.offsets)  # the hand holds it there

@@ -139,6 +139,29 @@ def test_the_hand_toggle_drags_a_sphere_through_the_flames(viewer):
     assert not viewer.sim.scene.colliders and viewer._hand_control is None
 
 
+def test_carry_drags_the_chosen_flame_with_the_hands_control(viewer):
+    viewer.scene_path.value = "variety"
+    viewer.load_button.value = True
+    bases = viewer.sim.base_poses()[0].copy()
+    viewer.drag.value = 0.0
+    viewer.carried_flame.value = 5
+    viewer.carry.value = True
+    viewer.hand.value = True
+    assert viewer.controller.carried == 5 and not viewer.sim.scene.colliders and viewer._hand_control is not None
+    np.testing.assert_allclose(viewer._hand_control.position, bases[5])
+    assert viewer.sim.params.drag[5] > 0.0 and viewer.drag.value > 0.0  # drag came on for it, and shows
+    target = bases[5] + [2.0, 1.0, 0.0]
+    viewer._hand_control.position, viewer._hand_control.wxyz = tuple(target), (np.cos(0.2), 0.0, np.sin(0.2), 0.0)
+    viewer.controller.move_hand(target, rotation=np.roll(viewer._hand_control.wxyz, -1))  # what a drag's on_update does
+    viewer.run_button.value = True
+    assert wait_for(lambda: np.allclose(viewer.sim.base_poses()[0][5], target))
+    np.testing.assert_array_equal(np.delete(viewer.sim.base_poses()[0], 5, axis=0), np.delete(bases, 5, axis=0))
+    np.testing.assert_allclose(np.abs(viewer.sim.base_poses()[1][5]), [0.0, np.sin(0.2), 0.0, np.cos(0.2)],
+                               atol=1e-9)  # turned 0.4 rad about Y
+    viewer.carry.value = False  # the hand pushes with its sphere again
+    assert viewer.controller.carried is None and len(viewer.sim.scene.colliders) == 1
+
+
 def find_chromium():
     return next((p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p), None)
 

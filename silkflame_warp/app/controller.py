@@ -10,7 +10,11 @@ The hand: :meth:`ViewerController.set_hand` puts a sphere collider into the runn
 flames keep their state), which :meth:`~ViewerController.move_hand` and
 :meth:`~ViewerController.set_hand_radius` move and size; the frame loop hands the latest place to
 :meth:`~silkflame_warp.Simulator.move_collider` before every display frame, so the sphere sweeps
-from one place to the next over the frame and pushes the cloth it meets.
+from one place to the next over the frame and pushes the cloth it meets. Or the hand carries a
+flame (``set_hand(True, carry=flame)``): it grips the flame's base where it is, and from then on
+the frame loop hands each of its frames a step of the way to the hand's pose
+(:meth:`~silkflame_warp.Simulator.move_bases`), so the base travels and turns with the hand and
+the cloth, with drag on (:data:`CARRY_DRAG`), trails behind it.
 """
 
 from __future__ import annotations
@@ -25,10 +29,15 @@ import numpy as np
 
 from ..core.params import Collider, FlameParams, ParamError, check_int
 from ..core.scene import Scene, grid_offsets
+from ..core.transforms import euler_xyz, quat_conjugate, quat_euler_xyz, quat_multiply
 from ..io.publish import USD_SUFFIXES, AssetHold, check_output_path, hold
 from ..sim.simulator import SimulationError, Simulator
 
-__all__ = ["ViewerController", "flame_counts", "hold_file"]
+__all__ = ["CARRY_DRAG", "ViewerController", "flame_counts", "hold_file"]
+
+CARRY_DRAG = 2.0
+"""Air drag, N s/m, that carrying a flame turns on for it where it has none, so that it trails: at a
+walking pace of 3 m/s it leans a default flame's points (6 N of buoyancy) about 45 degrees."""
 
 
 def flame_counts(cuda: bool) -> list[int]:
@@ -46,9 +55,14 @@ def _separation(offsets: np.ndarray) -> float | None:
     return None
 
 
-def _per_flame(value: np.ndarray, n_flames: int) -> np.ndarray:
-    """A per-flame array repeated (or cut) cyclically to ``n_flames`` entries."""
-    return value[np.arange(n_flames) % len(value)]
+def _per_flame(value, n_flames: int):
+    """A per-flame array, or tuple (of curves or motions), repeated (or cut) cyclically to ``n_flames``
+    entries; anything else (one value for every flame) as it is."""
+    if isinstance(value, tuple):
+        return tuple(value[i % len(value)] for i in range(n_flames))
+    if isinstance(value, np.ndarray):
+        return value[np.arange(n_flames) % len(value)]
+    return value
 
 
 def check_export_path(path: str | os.PathLike, frames: int) -> Path:
@@ -92,6 +106,9 @@ class ViewerController:
         self.export_thread: threading.Thread | None = None
         self._hand: int | None = None  # the hand's collider index while it is on
         self._hand_place: tuple[np.ndarray, float] | None = None
+        self._carried: int | None = None  # the flame the hand carries
+        self._grip: tuple[np.ndarray, np.ndarray] | None = None  # the hand's pose while it carries
+        self._sent: tuple[np.ndarray, np.ndarray] | None = None  # the carried base's last pose, Euler degrees
 
     def say(self, text: str, error: bool = False) -> None:
         """Give a message (see ``say`` in the constructor)."""
@@ -115,10 +132,13 @@ class ViewerController:
             self._owed = 0.0
 
     def reset(self) -> None:
-        """Every flame at rest, the clock at zero; parameters are kept (and the hand where it is)."""
+        """Every flame at rest, the clock at zero, the bases where the scene puts them; parameters are kept (and
+        the hand where it is, or, carrying a flame, gripping it where it is now)."""
         with self.lock:
             self.sim.reset()
             self._owed = 0.0
+            if self._carried is not None:
+                self._grip_flame()
         self.say("reset: every flame at rest, t = 0")
 
     def set_param(self, name: str, value, label: str | None = None) -> bool:
@@ -149,11 +169,12 @@ class ViewerController:
             old = self.sim.scene
             if n == old.n_flames:
                 return True
-            params = FlameParams(**{k: _per_flame(v, n) for k, v in self.sim.control.values.items()})
-            # everything else of the scene (time step, look, heat, colliders) carries over
+            kept = self.sim.params
+            params = FlameParams(**{k: _per_flame(getattr(kept, k), n) for k in FlameParams.field_names()})
+            # everything else of the scene (time step, look, heat, colliders, orientations, motion) carries over
             return self._rebuild(lambda: dataclasses.replace(
-                old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth), params=params, textures=None),
-                reframe=True)
+                old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth), params=params, textures=None,
+                orient=_per_flame(old.orient, n), motion=_per_flame(old.motion, n)), reframe=True)
 
     def set_seed(self, seed: int) -> bool:
         """Rebuild with another seed (each flame's texture), keeping the parameters in effect."""
@@ -179,7 +200,7 @@ class ViewerController:
                 self.say(f"not applied: {e}", error=True)
                 return False
             self._owed = 0.0
-            self._hand = self._hand_place = None
+            self._hand = self._hand_place = self._carried = self._grip = self._sent = None
         if self._on_rebuild is not None:
             self._on_rebuild(reframe)
         flames = f"{scene.n_flames} flame{'s' if scene.n_flames != 1 else ''}"
@@ -190,47 +211,135 @@ class ViewerController:
 
     @property
     def hand(self) -> tuple[np.ndarray, float] | None:
-        """``(centre, radius)`` of the hand, world metres, or None while it is off."""
+        """``(centre, radius)`` of the hand's sphere, world metres, or None while it is off or carries a flame."""
         with self.lock:
             return None if self._hand_place is None else (self._hand_place[0].copy(), self._hand_place[1])
 
+    @property
+    def carried(self) -> int | None:
+        """The flame the hand carries, or None."""
+        return self._carried
+
+    @property
+    def grip(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """While the hand carries a flame, its pose: ``(translation, rotation)``, world metres and a unit
+        quaternion ``(x, y, z, w)``, where the carried base goes (see :meth:`move_hand`); else None."""
+        with self.lock:
+            return None if self._grip is None else (self._grip[0].copy(), self._grip[1].copy())
+
     def default_hand(self) -> tuple[np.ndarray, float]:
         """Where the hand appears: in front of the flames (+Z), half-way up, a fifth of a flame tall."""
-        cloth, offsets = self.sim.scene.cloth, self.sim.scene.offsets
+        cloth, bases = self.sim.scene.cloth, self.sim.base_poses()[0]
         height = (cloth.height - 1) * float(cloth.spacing)
         radius = 0.2 * height
-        centre = np.array([offsets[:, 0].mean(), offsets[:, 1].mean() + 0.5 * height,
-                           offsets[:, 2].max() + 0.2 * height + 1.5 * radius])
+        centre = np.array([bases[:, 0].mean(), bases[:, 1].mean() + 0.5 * height,
+                           bases[:, 2].max() + 0.2 * height + 1.5 * radius])
         return centre, radius
 
-    def set_hand(self, on: bool) -> None:
-        """Put the hand (a sphere collider) into the running scene, or take it out; the flames keep
-        their state, and the scene's own colliders theirs."""
-        with self.lock:
-            if bool(on) == (self._hand is not None):
-                return
-            scene = self.sim.scene
-            if on:
-                centre, radius = self._hand_place or self.default_hand()
-                colliders = (*scene.colliders, Collider(type="sphere", radius=radius, center=centre))
-            else:
-                colliders = tuple(c for i, c in enumerate(scene.colliders) if i != self._hand)
-            self.sim = self.sim.copy(dataclasses.replace(scene, colliders=colliders, params=self.sim.params))
-            self._hand = len(colliders) - 1 if on else None
-            self._hand_place = (np.array(centre, dtype=np.float64), float(radius)) if on else None
-        self.say("hand: drag the sphere to push the flames" if on else "hand: off")
+    def set_hand(self, on: bool, carry: int | None = None) -> bool:
+        """Put the hand into the running scene, or take it out; the flames keep their state, and the scene's
+        own colliders theirs.
 
-    def move_hand(self, centre) -> None:
-        """Put the hand's centre at ``centre`` (world metres) from the next display frame on."""
+        Args:
+            on: The hand is in the scene.
+            carry: None: the hand is a sphere collider that pushes the cloth. A flame's index: the hand
+                grips that flame's base where it is now and carries it (:meth:`move_hand`), with drag
+                turned on for it (to :data:`CARRY_DRAG`) where it has none, so it trails.
+
+        Returns:
+            False (and an error message) if ``carry`` names no flame, the hand then as it was.
+        """
         with self.lock:
-            if self._hand_place is not None:
+            n = self.sim.n_flames
+            if carry is not None and not (isinstance(carry, (int, np.integer)) and 0 <= carry < n):
+                self.say(f"not applied: carry = {carry!r}: must be a flame index 0..{n - 1}, or none", error=True)
+                return False
+            carry = int(carry) if on and carry is not None else None
+            self._set_sphere(bool(on) and carry is None)
+            if carry == self._carried:
+                return True
+            self._carried = carry
+            self._grip = self._sent = None
+            if carry is not None:
+                self._grip_flame()
+                self._drag_on(carry)
+        if carry is not None:
+            self.say(f"hand: carrying flame {carry}; drag the control to move and turn it")
+        else:
+            self.say("hand: drag the sphere to push the flames" if on else "hand: off")
+        return True
+
+    def _set_sphere(self, on: bool) -> None:
+        """Put the hand's sphere collider in or take it out (a copy of the simulator, its state kept)."""
+        if on == (self._hand is not None):
+            return
+        scene = self.sim.scene
+        if on:
+            centre, radius = self._hand_place or self.default_hand()
+            colliders = (*scene.colliders, Collider(type="sphere", radius=radius, center=centre))
+        else:
+            colliders = tuple(c for i, c in enumerate(scene.colliders) if i != self._hand)
+        self.sim = self.sim.copy(dataclasses.replace(scene, colliders=colliders, params=self.sim.params))
+        self._hand = len(colliders) - 1 if on else None
+        self._hand_place = (np.array(centre, dtype=np.float64), float(radius)) if on else None
+
+    def _grip_flame(self) -> None:
+        """Take hold of the carried flame's base where it is now: the hand's pose and the last pose sent."""
+        f = self._carried
+        translation, rotation = (pose[f] for pose in self.sim.base_poses())
+        self._grip = (translation, rotation)
+        self._sent = (translation.copy(), self._motion_angles(f))
+
+    def _motion_angles(self, flame: int) -> np.ndarray:
+        """Euler XYZ degrees of ``flame``'s base's motion rotation now (applied after its rest orientation)."""
+        curve = self.sim.control.keyed.get("rotate")
+        if isinstance(curve, tuple):
+            curve = curve[flame]
+        return np.zeros(3) if curve is None else np.asarray(curve(self.sim.time), dtype=np.float64)
+
+    def _drag_on(self, flame: int) -> None:
+        """Turn on drag (:data:`CARRY_DRAG`) for ``flame`` if it has none and drag is not keyed."""
+        drag = self.sim.params.drag
+        if isinstance(drag, np.ndarray) and drag[flame] == 0.0:
+            drag = drag.copy()
+            drag[flame] = CARRY_DRAG
+            try:
+                self.sim.set_params(drag=drag)
+            except ParamError as e:
+                self.say(f"drag not turned on: {e}", error=True)
+
+    def move_hand(self, centre, rotation=None) -> None:
+        """Put the hand at ``centre`` (world metres) from the next display frame on: its sphere's centre, or,
+        carrying a flame, where the flame's base goes, turned to ``rotation`` (a unit quaternion ``(x, y,
+        z, w)``, the base's whole rotation, its rest orientation included; None keeps the last)."""
+        with self.lock:
+            if self._grip is not None:
+                turn = self._grip[1] if rotation is None else np.asarray(rotation, dtype=np.float64)
+                self._grip = (np.array(centre, dtype=np.float64), turn / np.linalg.norm(turn))
+            elif self._hand_place is not None:
                 self._hand_place = (np.array(centre, dtype=np.float64), self._hand_place[1])
 
     def set_hand_radius(self, radius: float) -> None:
-        """Size the hand: its radius, metres."""
+        """Size the hand's sphere: its radius, metres."""
         with self.lock:
             if self._hand_place is not None:
                 self._hand_place = (self._hand_place[0], float(radius))
+
+    def _carry(self, frames: int) -> None:
+        """Step ``frames`` frames, the carried base moving an equal step of the way to the hand's pose in each
+        (a base already there holds it: its last key)."""
+        f = self._carried
+        orient = euler_xyz(self.sim.scene.orient[f])
+        turn = quat_euler_xyz(quat_multiply(self._grip[1], quat_conjugate(orient)), near=self._sent[1])
+        start = self._sent
+        if np.array_equal(self._grip[0], start[0]) and np.allclose(turn, start[1], rtol=0.0, atol=1e-9):
+            self.sim.step(frames)
+            return
+        for k in range(1, frames + 1):
+            s = k / frames
+            self._sent = (start[0] + s * (self._grip[0] - start[0]), start[1] + s * (turn - start[1]))
+            self.sim.move_bases(self._sent[0], self._sent[1], flames=[f])
+            self.sim.step(1)
 
     # --- the frame loop --------------------------------------------------------------------------
 
@@ -252,7 +361,10 @@ class ViewerController:
                 if self._hand is not None:
                     centre, radius = self._hand_place
                     self.sim.move_collider(self._hand, center=centre, radius=radius)
-                self.sim.step(stepped)
+                if self._carried is not None:
+                    self._carry(stepped)
+                else:
+                    self.sim.step(stepped)
             return stepped
 
     # --- export --------------------------------------------------------------------------------

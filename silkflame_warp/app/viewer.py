@@ -6,13 +6,15 @@ original program's controls, all acting on the live simulation:
 
 * Project: Run, Pause, Reset; simulation and display frames per second; the device.
 * Forces: Internal (spring constant, damping, mass, rest length) and External (buoyancy, wind on
-  and off times, wind force). Each slider sets one value for every flame through
+  and off times, wind force, air drag and the air's velocity). Each slider sets one value for every flame through
   :meth:`~silkflame_warp.Simulator.set_params`, with no rebuild; a refused value (out of range, or
   an unstable time step) is reported and the slider goes back.
 * Draw: wireframe, textured flames or the plain cloth, and the number of flames (a rebuild).
 * Scene: load a scene file, a seed for the texture choice (a rebuild), and export to USD.
 * Hand: a sphere collider put into the running scene, dragged with a transform control and sized
-  with a slider; the flames bend away from it.
+  with a slider; the flames bend away from it. Or, with Carry, the hand takes hold of the flame
+  chosen: dragging and turning the transform control carries that flame's base, with drag on
+  (:data:`~silkflame_warp.app.controller.CARRY_DRAG` where it had none), so the cloth trails.
 
 Everything the controls do is :class:`~silkflame_warp.app.controller.ViewerController`'s (no viser
 there); this module is the GUI over it: the server, the controls, and the drawing.
@@ -63,8 +65,10 @@ _EXTERNAL = (
     ("buoyancy", "Buoyancy (N)", -20.0, 40.0, 0.1),
     ("wind_on", "Wind on (s)", 0.0, 10.0, 0.1),
     ("wind_off", "Wind off (s)", 0.0, 20.0, 0.1),
+    ("drag", "Drag (N s/m)", 0.0, 20.0, 0.1),
 )
 _WIND_LIMIT = 100.0
+_AIR_LIMIT = 50.0
 
 
 def _import_viser():
@@ -211,9 +215,10 @@ class Viewer:
                     for name, label, lo, hi, step in rows:
                         self.sliders[name] = gui.add_slider(label, lo, hi, step, lo)
                     if tab == "External":
-                        self.sliders["wind"] = gui.add_vector3(
-                            "Wind force (N)", (0.0, 0.0, 0.0), min=(-_WIND_LIMIT,) * 3, max=(_WIND_LIMIT,) * 3,
-                            step=0.1)
+                        for name, label, limit in (("wind", "Wind force (N)", _WIND_LIMIT),
+                                                   ("air", "Air velocity (m/s)", _AIR_LIMIT)):
+                            self.sliders[name] = gui.add_vector3(label, (0.0, 0.0, 0.0), min=(-limit,) * 3,
+                                                                 max=(limit,) * 3, step=0.1)
         for name, handle in self.sliders.items():
             setattr(self, name, handle)
             handle.on_update(lambda event, name=name: self._on_param(name, event.target))
@@ -229,8 +234,11 @@ class Viewer:
 
         with gui.add_folder("Hand"):
             self.hand = gui.add_checkbox("Hand", False, hint="a sphere in the scene: drag it to push the flames")
+            self.carry = gui.add_checkbox("Carry", False, hint="the hand carries the flame below: drag and turn it")
+            self.carried_flame = gui.add_number("Carried flame", 0, min=0, max=0, step=1)
             self.hand_radius = gui.add_slider("Hand radius (m)", 0.1, 5.0, 0.05, 1.0)
-        self.hand.on_update(lambda _: self._unless_syncing(self._on_hand))
+        for handle in (self.hand, self.carry, self.carried_flame):
+            handle.on_update(lambda _: self._unless_syncing(self._on_hand))
         self.hand_radius.on_update(lambda _: self._unless_syncing(self._on_hand_radius))
         self._hand_control = None
 
@@ -258,7 +266,7 @@ class Viewer:
                 spacing = float(scene.cloth.spacing)
                 for name, handle in self.sliders.items():
                     value = params[name].mean(axis=0)
-                    if name == "wind":
+                    if name in ("wind", "air"):
                         handle.value = tuple(float(v) for v in value)
                         continue
                     if name == "rest_length":
@@ -273,8 +281,13 @@ class Viewer:
                 self.textured.value = bool(scene.textured)
                 self.seed.value = scene.seed
                 self.device_text.value = self.sim.device.alias
-                hand = self.controller.hand
-                self.hand.value = hand is not None
+                hand, carried = self.controller.hand, self.controller.carried
+                self.hand.value = hand is not None or carried is not None
+                if self.hand.value:  # off, Carry says what the hand will do when it comes on
+                    self.carry.value = carried is not None
+                self.carried_flame.max = scene.n_flames - 1
+                self.carried_flame.value = carried if carried is not None else min(
+                    max(0, int(self.carried_flame.value)), scene.n_flames - 1)
                 usual = self.controller.default_hand()[1]  # the range follows the flames' size, not the value
                 radius = hand[1] if hand is not None else usual
                 self.hand_radius.min, self.hand_radius.max = min(0.1 * usual, radius), max(3.0 * usual, radius)
@@ -311,6 +324,9 @@ class Viewer:
 
     def _reset(self) -> None:
         self.controller.reset()
+        grip = self.controller.grip
+        if grip is not None and self._hand_control is not None:  # the carried flame is back where it started
+            self._hand_control.position, self._hand_control.wxyz = tuple(grip[0]), tuple(np.roll(grip[1], 1))
         self._dirty = True
 
     def _on_param(self, name: str, handle) -> None:
@@ -333,13 +349,20 @@ class Viewer:
                 self._frame_cameras()
 
     def _on_hand(self) -> None:
-        self.controller.set_hand(self.hand.value)
+        control = self.controller
+        control.set_hand(self.hand.value, carry=int(self.carried_flame.value) if self.carry.value else None)
         self._remove_hand_control()
-        hand = self.controller.hand
-        if hand is not None:
+        hand, grip = control.hand, control.grip
+        if grip is not None:  # quaternions: viser's (w, x, y, z), the package's (x, y, z, w)
+            self._hand_control = self.server.scene.add_transform_controls(
+                "/hand", scale=max(1.0, 2.0 * control.default_hand()[1]), position=tuple(grip[0]),
+                wxyz=tuple(np.roll(grip[1], 1)))
+            self._hand_control.on_update(lambda event: control.move_hand(
+                event.target.position, rotation=np.roll(np.asarray(event.target.wxyz, dtype=np.float64), -1)))
+        elif hand is not None:
             self._hand_control = self.server.scene.add_transform_controls(
                 "/hand", scale=max(1.0, 1.5 * hand[1]), position=tuple(hand[0]), disable_rotations=True)
-            self._hand_control.on_update(lambda event: self.controller.move_hand(event.target.position))
+            self._hand_control.on_update(lambda event: control.move_hand(event.target.position))
 
     def _on_hand_radius(self) -> None:
         self.controller.set_hand_radius(float(self.hand_radius.value))
