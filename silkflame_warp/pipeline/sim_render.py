@@ -23,8 +23,8 @@ class SimulatorRenderer(Renderer):
     Its look is the simulator's scene's (:meth:`~silkflame_warp.core.look.Look.from_scene`, with
     the heat model's base temperatures in effect when it is made), and :meth:`render` draws the
     simulator as it is now: its positions, velocities and temperatures, its colliders where it
-    has them, and each flame where its base is now (:meth:`~silkflame_warp.Simulator.base_poses`)
-    where the scene is directed (:attr:`~silkflame_warp.Scene.directed`).
+    has them, and, while its control is directed (a base moves, a parameter is keyed or drag is on),
+    each flame where its base is now (:meth:`~silkflame_warp.Simulator.base_poses`).
 
     Args:
         sim: The simulator to draw.
