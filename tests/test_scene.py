@@ -249,3 +249,58 @@ def test_random_textures_are_the_seeds_draws():
         textures = Scene.grid(n, seed=seed).textures
         assert textures.dtype == np.int32
         np.testing.assert_array_equal(textures, np.random.default_rng(seed).integers(0, 8, size=n))
+
+
+def _tip_from_base(sim: Simulator, width: int) -> np.ndarray:
+    """Each flame's top row centre from its base row centre, world metres, ``(n_flames, 3)``."""
+    x = sim.positions().astype(np.float64)
+    return x[:, -width:].mean(axis=1) - x[:, :width].mean(axis=1)
+
+
+def test_ring_scene_faces_every_flame_outward_with_its_wind_on_its_face():
+    scene = Scene.load("ring")
+    w, h = scene.cloth.width, scene.cloth.height
+    outward = scene.offsets / np.linalg.norm(scene.offsets, axis=1, keepdims=True)
+    assert scene.n_flames == 12 and np.allclose(np.linalg.norm(scene.offsets, axis=1), 18.0)
+    assert np.allclose(outward[:, 1], 0.0) and len(np.unique(np.round(np.arctan2(*outward[:, [0, 2]].T), 6))) == 12
+    grid = Simulator(scene, device="cpu").positions().reshape(12, h, w, 3).astype(np.float64)
+    across, up = grid[:, 0, -1] - grid[:, 0, 0], grid[:, -1, 0] - grid[:, 0, 0]  # the cloth's local +X and +Y
+    face = np.cross(across, up)
+    np.testing.assert_allclose(face / np.linalg.norm(face, axis=1, keepdims=True), outward, atol=1e-6)
+    np.testing.assert_allclose(scene.params.wind, -10.0 * outward, atol=1e-4)  # toward the centre, as the torch's
+
+
+def test_gusts_scene_leans_the_row_with_the_keyed_wind_and_stands_it_up_again():
+    scene = Scene.load("gusts")
+    wind = scene.params.wind
+    assert (scene.params.wind_on, scene.params.wind_off) == (1.0, 0.0)  # the schedule is always on
+    assert wind.interp == "smooth" and not wind(0.0).any() and not wind(scene.frames * scene.frame_dt).any()
+    sim = Simulator(scene, device="cpu")
+    lean = {}
+    for t in (0.5, 5.5, 10.0):
+        sim.step(round(t / scene.frame_dt) - sim.frame)
+        tip = _tip_from_base(sim, scene.cloth.width)
+        lean[t] = np.degrees(np.arctan2(tip[:, 0], tip[:, 1]))  # toward +X, the gust's main direction
+    assert np.abs(lean[0.5]).max() < 1.0
+    assert lean[5.5].min() > 35.0  # every flame blown over, downwind
+    assert np.abs(lean[10.0]).max() < 10.0  # and upright again once it has passed
+
+
+def test_carried_scene_trails_its_silk_behind_the_moving_base():
+    scene = Scene.load("carried")
+    path = scene.motion.path
+    assert scene.directed and scene.params.drag > 0.0 and path.interp == "smooth"
+    end = path.times[-1]
+    assert not path(0.0).any() and not path(end).any() and not path.slopes()[[0, -1]].any()  # from rest to rest
+    sim = Simulator(scene, device="cpu")
+    velocity, trail = [], []
+    while sim.time < end:
+        sim.step(10)
+        translation, _ = sim.base_poses()
+        np.testing.assert_allclose(translation[0], scene.offsets[0] + path(sim.time), atol=1e-9)
+        velocity.append((path(sim.time + 1e-3) - path(sim.time - 1e-3)) / 2e-3)
+        trail.append(_tip_from_base(sim, scene.cloth.width)[0])
+    velocity, trail = np.array(velocity), np.array(trail)
+    assert np.ptp(velocity[:, 0]) > 10.0  # swung both ways, fast (over 5 m/s each way)
+    assert np.corrcoef(velocity[:, 0], trail[:, 0])[0, 1] < -0.5  # the tip lags behind the way the base goes
+    assert np.isfinite(trail).all() and trail[:, 1].min() > 0.0  # and the flame never folds under its base
