@@ -20,6 +20,7 @@ nav:
   - Home: index.md
   - The model: model.md
   - Scene files: scene-files.md
+  - Directing the fire: directing.md
   - Command line: cli.md
   - Output in a DCC: dcc.md
   - Opening the USD: usd.md

@@ -15,7 +15,7 @@ def _toml_blocks(page: str) -> list[str]:
     return re.findall(r"```toml\n(.*?)```", (DOCS / page).read_text(), flags=re.S)
 
 
-@pytest.mark.parametrize("page", ["scene-files.md", "dcc.md", "model.md"])
+@pytest.mark.parametrize("page", ["scene-files.md", "dcc.md", "model.md", "directing.md"])
 def test_scene_file_examples_in_the_docs_load(tmp_path, page):
     blocks = _toml_blocks(page)
     assert blocks
@@ -89,3 +89,18 @@ def test_runnable_examples_run(tmp_path, monkeypatch, page):
         exec(compile(block, page, "exec"), {})
         for name in writes.split():
             assert (tmp_path / name).is_file(), f"{page}: the example wrote no {name}"
+
+
+def test_directing_says_the_refusal_of_an_unstable_key_as_the_package_says_it(capsys):
+    """directing.md: the curve it shows refused prints, as written there, the message the scene check raises."""
+    page = (DOCS / "directing.md").read_text()
+    ((code, said),) = re.findall(r"```python\n([^`]*?ParamError[^`]*?)```\s*```text\n(.*?)```", page, flags=re.S)
+    exec(compile(code, "directing.md", "exec"), {})
+    assert capsys.readouterr().out == said and " at t = " in said
+
+
+def test_directing_shows_the_air_scene_its_picture_was_drawn_from():
+    """directing.md prints docs/air_drag.toml whole, the file its picture's command renders."""
+    shown = [b for b in _toml_blocks("directing.md") if b.startswith('name = "air_drag"')]
+    assert shown == [(DOCS / "air_drag.toml").read_text()]
+    assert "silkflame render docs/air_drag.toml" in (DOCS / "directing.md").read_text()
