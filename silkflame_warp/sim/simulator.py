@@ -222,8 +222,8 @@ class Simulator:
 
         Args:
             translation: World position of each moved base, metres: a triple for all, or one per flame.
-            rotation: Euler XYZ degrees of each moved base (its whole rotation, the rest orientation
-                included only through what you pass), or None to keep each one's motion rotation.
+            rotation: Each moved base's motion rotation, Euler XYZ degrees, applied after its rest
+                orientation as a :class:`~silkflame_warp.Motion`'s ``rotate`` is; None keeps each one's.
             flames: Indices of the flames to move, or None for all.
 
         Raises:
