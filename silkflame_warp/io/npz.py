@@ -8,15 +8,24 @@ Arrays in the archive:
 * ``time``: ``(frames,)`` float64 simulated time of each frame, seconds.
 * ``velocities`` (only when frames are written with velocities, ``silkflame run --velocities``):
   ``(frames, n_flames, n_points, 3)`` float32 point velocities, metres per second.
+* ``base_translation`` and ``base_rotation`` (only for flames whose bases move or turn: a scene
+  with direction, :attr:`Scene.directed <silkflame_warp.Scene.directed>`, or a rest orientation,
+  ``orient``): ``(frames, n_flames, 3)`` float64 world position of each flame's base, metres, and
+  ``(frames, n_flames, 4)`` float64 unit quaternions ``(x, y, z, w)``, its rotation about that
+  point, as :meth:`Simulator.base_poses <silkflame_warp.Simulator.base_poses>` gives them. A
+  point ``p`` in the flame's own frame is at ``base_translation + rotate(base_rotation, p)``, and
+  that is what ``positions`` holds. An archive of still, upright flames has neither array, and is
+  the same file as before they existed: ``positions`` is then its points plus ``offsets``.
 
 A run of N frames writes ``frames = N + 1``: the frame it starts from, then one per step.
 
 A sharded archive (:func:`silkflame_warp.farm.run`) is a folder of ordinary archives, each of a
 contiguous range of flames, and a small top-level ``.npz`` (:func:`write_npz_index`) holding what a
-single archive holds except ``positions`` (``offsets``, ``faces``, ``uvs``, ``time``), plus
+single archive holds except the per-frame arrays (``offsets``, ``faces``, ``uvs``, ``time``), plus
 ``manifest``, a JSON string: ``{"format": "silkflame farm npz", "version": 1, "n_flames", "frames",
 "shards": [{"start", "stop", "file", "key"}, ...]}``, each shard's file relative to the top-level
-file's folder. :func:`load_npz` reads either kind as one positions array.
+file's folder. :func:`load_npz` reads any per-frame array (``positions`` by default) of either
+kind as one array.
 """
 
 from __future__ import annotations
@@ -34,7 +43,8 @@ import numpy as np
 
 from ..core.params import ParamError
 from ..core.topology import Topology
-from .publish import FrameWriter, atomic_path, check_output_path, output_errors
+from ..core.transforms import quat_rotate
+from .publish import FrameWriter, atomic_path, check_bases, check_output_path, output_errors
 
 __all__ = ["MANIFEST_FORMAT", "NpzWriter", "check_npz_path", "load_npz", "write_npz_index"]
 
@@ -55,6 +65,9 @@ class NpzWriter(FrameWriter):
         frames: Number of frames that will be written.
         frame_dt: Seconds per frame.
         start_frame: Frame number of the first frame written; frame k is at ``k * frame_dt`` s.
+        moving: Whether the flames' bases move or turn: every frame then comes with its base poses
+            (:meth:`write`'s ``bases``), which place the points in the world and are stored as
+            ``base_translation`` and ``base_rotation``.
 
     Raises:
         ParamError: The path does not end in ``.npz``, is a directory or cannot be written.
@@ -63,18 +76,21 @@ class NpzWriter(FrameWriter):
     """
 
     def __init__(self, path, topology: Topology, offsets: np.ndarray, *, frames: int, frame_dt: float,
-                 start_frame: int = 0):
+                 start_frame: int = 0, moving: bool = False):
         self.path = check_npz_path(path)
         self._offsets = np.asarray(offsets, dtype=np.float64)
-        self._frames, self._written = frames, 0
+        self._frames, self._written, self._moving = frames, 0, bool(moving)
         self._times = (start_frame + np.arange(frames)) * frame_dt
         self._atomic = atomic_path(self.path)
         try:
             self._tmp = self._atomic.__enter__()
         except OSError as e:
             raise ParamError(f"output {self.path}: cannot write there: {e.strerror}") from None
-        self._zip = self._stream = self._velocities = None  # velocities: a scratch file, made on the first frame
-        self._shape = (frames, len(self._offsets), topology.n_points, 3)  # written with them
+        self._zip = self._stream = None
+        # The arrays after positions, each streamed into a scratch file until close (a zip takes one entry at
+        # a time): velocities from the first frame that has them, the base poses with moving flames.
+        self._scratch: dict[str, tuple] = {}  # name: (scratch file, shape in all, dtype)
+        self._shape = (frames, len(self._offsets), topology.n_points, 3)
         with self._failing("starting the archive"):
             self._zip = zipfile.ZipFile(self._tmp, "w", allowZip64=True)
             for name, array in (("offsets", self._offsets), ("faces", topology.faces), ("uvs", topology.uvs),
@@ -96,21 +112,37 @@ class NpzWriter(FrameWriter):
             raise
 
     def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *, temperatures=None,
-              colliders=None) -> None:
-        """Append one frame of local-frame positions ``(n_flames, n_points, 3)``, and velocities of that
-        shape if given (every frame or none); temperatures and colliders are not stored."""
+              colliders=None, bases=None) -> None:
+        """Append one frame of local-frame positions ``(n_flames, n_points, 3)``, velocities of that shape
+        if given (every frame or none), and the base poses ``(translation, rotation)`` of moving flames
+        (:func:`~silkflame_warp.io.publish.check_bases`); temperatures and colliders are not stored.
+
+        Raises:
+            ParamError: Base poses missing for moving flames, given for still ones, or of the wrong shapes.
+        """
         if self._written >= self._frames:
             raise ValueError(f"all {self._frames} frames have already been written")
-        if (velocities is not None) != (self._velocities is not None) and self._written:
+        if (velocities is not None) != ("velocities" in self._scratch) and self._written:
             raise ValueError("velocities must be given with every frame or with none")
-        world = (positions + self._offsets[:, None, :]).astype("<f4")
+        poses = check_bases(bases, len(self._offsets), self._moving)
+        if poses is None:
+            world = positions + self._offsets[:, None, :]
+        else:
+            world = poses[0][:, None, :] + quat_rotate(poses[1][:, None, :], positions)
         with self._failing(f"writing frame {self._written}"):
-            self._stream.write(world.tobytes())
+            self._stream.write(world.astype("<f4").tobytes())
             if velocities is not None:
-                if self._velocities is None:
-                    self._velocities = tempfile.TemporaryFile()  # a zip takes one entry at a time
-                self._velocities.write(np.asarray(velocities, dtype="<f4").tobytes())
+                self._append("velocities", velocities, self._shape, "<f4")
+            if poses is not None:
+                self._append("base_translation", poses[0], self._shape[:2] + (3,), "<f8")
+                self._append("base_rotation", poses[1], self._shape[:2] + (4,), "<f8")
         self._written += 1
+
+    def _append(self, name: str, frame: np.ndarray, shape: tuple, descr: str) -> None:
+        """Add one frame of the array ``name`` (of ``shape`` and ``descr`` in all) to its scratch file."""
+        if name not in self._scratch:
+            self._scratch[name] = (tempfile.TemporaryFile(), shape, descr)
+        self._scratch[name][0].write(np.asarray(frame, dtype=descr).tobytes())
 
     def close(self) -> Path:
         """Finish the archive and move it into place. Returns the path written."""
@@ -121,14 +153,14 @@ class NpzWriter(FrameWriter):
             raise ValueError(f"{self._written} of {self._frames} frames were written; nothing saved")
         with self._failing("finishing the archive"):
             self._stream.close()
-            if self._velocities is not None:
-                with self._zip.open("velocities.npy", "w", force_zip64=True) as stream:
-                    np.lib.format.write_array_header_2_0(
-                        stream, {"descr": "<f4", "fortran_order": False, "shape": self._shape})
-                    self._velocities.seek(0)
-                    shutil.copyfileobj(self._velocities, stream, 1 << 20)
-                self._velocities.close()
-                self._velocities = None
+            for name, (scratch, shape, descr) in self._scratch.items():
+                with self._zip.open(f"{name}.npy", "w", force_zip64=True) as stream:
+                    np.lib.format.write_array_header_2_0(stream, {"descr": descr, "fortran_order": False,
+                                                                  "shape": shape})
+                    scratch.seek(0)
+                    shutil.copyfileobj(scratch, stream, 1 << 20)
+                scratch.close()
+            self._scratch = {}
             self._zip.close()
             self._atomic.__exit__(None, None, None)
         self._atomic = None
@@ -136,11 +168,12 @@ class NpzWriter(FrameWriter):
 
     def abort(self) -> None:
         """Discard the archive; any earlier file at ``path`` is left untouched. Safe to call again."""
-        for part in (self._velocities, self._stream, self._zip):
+        for part in (*(scratch for scratch, _, _ in self._scratch.values()), self._stream, self._zip):
             with contextlib.suppress(Exception):  # a full disk may fail these again; the file goes anyway
                 if part is not None:
                     part.close()
-        self._stream = self._zip = self._velocities = None
+        self._stream = self._zip = None
+        self._scratch = {}
         if self._atomic is not None:
             atomic, self._atomic = self._atomic, None
             atomic.__exit__(RuntimeError, RuntimeError("aborted"), None)
@@ -184,20 +217,23 @@ def write_npz_index(path: str | os.PathLike, offsets: np.ndarray, shards: list[d
     return path
 
 
-def load_npz(path: str | os.PathLike, mmap: bool = True) -> np.ndarray:
-    """Positions of an .npz written by :func:`silkflame_warp.farm.run` (or by a single process) as one array.
+def load_npz(path: str | os.PathLike, mmap: bool = True, name: str = "positions") -> np.ndarray:
+    """Positions (or another per-frame array) of an .npz written by :func:`silkflame_warp.farm.run` (or by a
+    single process) as one array.
 
     Args:
         path: The top-level .npz.
-        mmap: Memory-map each shard's positions instead of reading it (archives are stored
+        mmap: Memory-map each shard's array instead of reading it (archives are stored
             uncompressed). A farmed file of one shard, or a single-process file, is then returned
             as the map itself; several shards are copied from their maps into one array.
+        name: The array: ``positions``, ``velocities``, ``base_translation`` or ``base_rotation``
+            (see the module docstring), each ``(frames, n_flames, ...)``.
 
     Returns:
-        ``(frames, n_flames, n_points, 3)`` float32 world-space positions, metres.
+        By default ``(frames, n_flames, n_points, 3)`` float32 world-space positions, metres.
 
     Raises:
-        ParamError: The file is missing, or is not a silkflame .npz.
+        ParamError: The file is missing, is not a silkflame .npz, or has no such array.
     """
     path = Path(path)
     try:
@@ -206,25 +242,29 @@ def load_npz(path: str | os.PathLike, mmap: bool = True) -> np.ndarray:
     except (OSError, ValueError) as e:
         raise ParamError(f"{path}: cannot read as .npz: {e}") from None
     if manifest is None:
-        return _positions(path, mmap)
-    parts = [(s["start"], s["stop"], _positions(path.parent / s["file"], mmap)) for s in manifest["shards"]]
+        return _array(path, name, mmap)
+    parts = [(s["start"], s["stop"], _array(path.parent / s["file"], name, mmap)) for s in manifest["shards"]]
     if len(parts) == 1:
         return parts[0][2]
-    frames, _, n_points, _ = parts[0][2].shape
-    positions = np.empty((frames, manifest["n_flames"], n_points, 3), dtype=np.float32)
+    shape = list(parts[0][2].shape)
+    shape[1] = manifest["n_flames"]
+    whole = np.empty(shape, dtype=parts[0][2].dtype)
     for start, stop, part in parts:
-        positions[:, start:stop] = part
-    return positions
+        whole[:, start:stop] = part
+    return whole
 
 
-def _positions(path: Path, mmap: bool) -> np.ndarray:
-    """The ``positions`` array of one .npz, memory-mapped when stored uncompressed."""
+def _array(path: Path, name: str, mmap: bool) -> np.ndarray:
+    """The array ``name`` of one .npz, memory-mapped when stored uncompressed."""
     try:
         with zipfile.ZipFile(path) as archive:
-            info = archive.getinfo("positions.npy")
+            held = [entry.removesuffix(".npy") for entry in archive.namelist()]
+            if name not in held:
+                raise ParamError(f"{path}: no array {name!r}: this archive holds {', '.join(held)}")
+            info = archive.getinfo(f"{name}.npy")
         if not mmap or info.compress_type != zipfile.ZIP_STORED:
             with np.load(path) as data:
-                return data["positions"]
+                return data[name]
         with open(path, "rb") as f:
             f.seek(info.header_offset)
             local = f.read(30)
@@ -238,7 +278,7 @@ def _positions(path: Path, mmap: bool) -> np.ndarray:
             offset = f.tell()
         return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-        raise ParamError(f"{path}: cannot read positions: {e}") from None
+        raise ParamError(f"{path}: cannot read {name}: {e}") from None
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

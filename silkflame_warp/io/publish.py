@@ -39,7 +39,7 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None
 
-__all__ = ["USD_SUFFIXES", "AssetHold", "FrameWriter", "OutputError", "StagingDir", "atomic_path",
+__all__ = ["USD_SUFFIXES", "AssetHold", "FrameWriter", "OutputError", "StagingDir", "atomic_path", "check_bases",
            "check_output_path", "check_writable", "held", "hold", "output_errors", "publish", "published",
            "remove_if_dead", "remove_path", "short_name"]
 
@@ -534,10 +534,10 @@ class FrameWriter:
     the block normally closes the writer and an exception aborts it.
     """
 
-    def write(self, positions, velocities=None, *, temperatures=None, colliders=None) -> None:
+    def write(self, positions, velocities=None, *, temperatures=None, colliders=None, bases=None) -> None:
         """Append one frame: local positions ``(n_flames, n_points, 3)`` and, optionally, velocities
-        of that shape, temperatures ``(n_flames, n_points)`` and collider geometry; a format stores
-        what it can hold."""
+        of that shape, temperatures ``(n_flames, n_points)``, collider geometry and the flames' base
+        poses (:func:`check_bases`); a format stores what it can hold."""
         raise NotImplementedError
 
     def close(self) -> Path:
@@ -556,3 +556,32 @@ class FrameWriter:
             self.close()
         else:
             self.abort()
+
+
+def check_bases(bases, n_flames: int, moving: bool):
+    """One frame's base poses for a writer made with ``moving`` or without: ``(translation, rotation)``
+    as float64 arrays, ``(n_flames, 3)`` world metres and ``(n_flames, 4)`` unit quaternions ``(x, y, z,
+    w)`` (a point ``p`` of a flame's local positions is at ``translation + rotate(rotation, p)``), or
+    None for flames that stand still.
+
+    Raises:
+        ParamError: Poses for still flames, none for moving ones, or of the wrong shapes.
+    """
+    import numpy as np
+
+    from ..core.params import ParamError
+
+    if not moving:
+        if bases is not None:
+            raise ParamError("bases: this writer's flames stand still (moving=False), so frames take no bases")
+        return None
+    try:
+        translation, rotation = (np.asarray(b, dtype=np.float64) for b in bases)
+    except (TypeError, ValueError):
+        raise ParamError(f"bases: this writer's flames move (moving=True), so every frame needs "
+                         f"(translation, rotation) of the {n_flames} bases") from None
+    if translation.shape != (n_flames, 3) or rotation.shape != (n_flames, 4) \
+            or not (np.isfinite(translation).all() and np.isfinite(rotation).all()):
+        raise ParamError(f"bases: translation must be finite of shape {(n_flames, 3)} and rotation "
+                         f"{(n_flames, 4)} (quaternions x, y, z, w)")
+    return translation, rotation

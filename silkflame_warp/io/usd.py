@@ -139,6 +139,7 @@ from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..textures import N_FLAME_TEXTURES
 from .publish import USD_SUFFIXES, FrameWriter, OutputError, StagingDir, check_output_path, output_errors, short_name
+from .usd_bases import Bases
 from .usd_clips import CLIP_SET, Clips
 from .usd_colliders import Colliders
 from .usd_lights import Lights
@@ -184,6 +185,9 @@ class UsdWriter(FrameWriter):
         clip_frames: Frames per value clip; ``None`` keeps every sample in the main layer.
         clip_set: Name of the value-clip set (with ``clip_frames``). Layers that one stage
             composes (the shards of a farmed export) need distinct names.
+        moving: Whether the flames' bases move or turn (a directed or oriented scene): their
+            translate and orient ops are then sampled from the poses every frame is written with
+            (:meth:`write`'s ``bases``); else each flame's offset is its translate op's one value.
 
     Raises:
         ParamError: A bad suffix, an unwritable destination or an invalid argument.
@@ -201,6 +205,7 @@ class UsdWriter(FrameWriter):
         names: list[str] | None = None,
         clip_frames: int | None = None,
         clip_set: str = CLIP_SET,
+        moving: bool = False,
     ) -> None:
         if not isinstance(look, Look):
             raise ParamError(f"look must be a silkflame_warp.Look, not {type(look).__name__}")
@@ -220,6 +225,7 @@ class UsdWriter(FrameWriter):
         self._lights = Lights(textures, intensity, topology.cloth, speed_ref) if look.lights else None
         self._heat_base = None if look.heat_base is None else _check_heat_base(look.heat_base, n)
         self._colliders = Colliders(look.colliders)
+        self._bases = Bases(self._offsets, moving)
         self._n_frames = 0
         self._saved = False
         self._previous: np.ndarray | None = None
@@ -243,13 +249,14 @@ class UsdWriter(FrameWriter):
             self._staging.discard()
             raise
         root = self._stage.GetRootLayer()
+        sampled = [attr for attrs in [*self._animated, *self._colliders.attrs] for attr in attrs.values()]
         self._declared = [(attr, root.GetAttributeAtPath(attr).typeName)  # what every value clip declares
-                          for attrs in [*self._animated, *self._colliders.attrs] for attr in attrs.values()]
+                          for attr in [*sampled, *self._bases.paths]]
 
     # ----------------------------------------------------------------------------- public API
 
     def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *,
-              temperatures: np.ndarray | None = None, colliders=None) -> None:
+              temperatures: np.ndarray | None = None, colliders=None, bases=None) -> None:
         """Append one frame at time code = the number of frames written before it.
 
         Args:
@@ -261,6 +268,11 @@ class UsdWriter(FrameWriter):
             colliders: ``(a, b, radius)`` world geometry of the colliders, as
                 :meth:`silkflame_warp.Simulator.collider_geometry` gives; required when the
                 writer was made with ``colliders``.
+            bases: ``(translation, rotation)`` of every flame's base, ``(n_flames, 3)`` world metres
+                and ``(n_flames, 4)`` unit quaternions ``(x, y, z, w)``, as
+                :meth:`silkflame_warp.Simulator.base_poses` gives: a point ``p`` of ``positions`` is
+                at ``translation + rotate(rotation, p)``. Required when the writer was made with
+                ``moving``, refused otherwise.
 
         Raises:
             ParamError: An array of the wrong shape, or a missing one.
@@ -275,6 +287,7 @@ class UsdWriter(FrameWriter):
             velocities = _check_frame("velocities", velocities, shape)
         heat = self._heat_fractions(temperatures, shape[:2])
         geometry = self._colliders.check_frame(colliders)
+        poses = self._bases.check_frame(bases)
         frame = self._n_frames
         if self._clips.starts_at(frame):
             with output_errors(self.path, "saving a value clip"):
@@ -285,6 +298,7 @@ class UsdWriter(FrameWriter):
         speed = self._mean_speed(positions, velocities) if self._looks.sequencing or self._lights else None
         with Sdf.ChangeBlock():
             self._write_meshes(layer, frame, positions, velocities, heat)
+            self._bases.write(layer, frame, poses)
             if self._looks.sequencing:
                 self._looks.write(layer, frame, self._animated, speed)
             self._colliders.write(layer, frame, geometry)
@@ -356,8 +370,8 @@ class UsdWriter(FrameWriter):
         stage.SetDefaultPrim(root.GetPrim())
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
-        for name, offset, texture, material in zip(self._names, self._offsets, self._looks.textures, materials):
-            self._define_flame(stage, name, offset, int(texture), material)
+        for flame, (name, texture, material) in enumerate(zip(self._names, self._looks.textures, materials)):
+            self._define_flame(stage, flame, name, int(texture), material)
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -382,12 +396,12 @@ class UsdWriter(FrameWriter):
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(Looks.define_ground(stage, material))
 
     def _define_flame(
-        self, stage: Usd.Stage, name: str, offset: np.ndarray, texture: int, material: UsdShade.Material
+        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material
     ) -> None:
-        """The flame's mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
+        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
         topo = self._topology
         mesh = UsdGeom.Mesh.Define(stage, ROOT.AppendChild(name))
-        mesh.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*offset.tolist()))
+        self._bases.define(mesh, flame)
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * len(topo.faces)))
         mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(topo.faces.ravel().astype(np.int32)))
         mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
@@ -410,7 +424,8 @@ class UsdWriter(FrameWriter):
             animated["displayOpacity"] = primvars.CreatePrimvar(
                 "displayOpacity", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr().GetPath()
         if self._lights:  # beside the mesh
-            animated.update(self._lights.define(stage, ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"), offset))
+            animated.update(self._lights.define(stage, ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"),
+                                                lambda light: self._bases.define(light, flame)))
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
 

@@ -5,6 +5,8 @@ linear interpolation needs (:class:`~silkflame_warp.io.usd_keys.LinearKeys`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
@@ -40,14 +42,16 @@ class Lights:
             + [LIGHT_TOLERANCE["color"]] * 3
         self._keys = LinearKeys(len(textures), 7, tolerance)  # position, intensity, colour
 
-    def define(self, stage: Usd.Stage, path: Sdf.Path, offset: np.ndarray) -> dict[str, Sdf.Path]:
-        """The light at ``path``: the flame's offset (double), then the centroid (float, sampled).
+    def define(self, stage: Usd.Stage, path: Sdf.Path, place: Callable[[UsdGeom.Xformable], None]) \
+            -> dict[str, Sdf.Path]:
+        """The light at ``path``: the flame's base ops, which ``place(light)`` adds, then the centroid (float,
+        sampled, in the flame's own frame).
 
         Returns:
             Its sampled attributes: ``light_translate``, ``intensity`` and ``color``.
         """
         light = UsdLux.SphereLight.Define(stage, path)
-        light.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*offset.tolist()))
+        place(light)
         light.CreateRadiusAttr(self._radius)
         centroid = light.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat, "centroid")
         return {"light_translate": centroid.GetAttr().GetPath(), "intensity": light.CreateIntensityAttr().GetPath(),

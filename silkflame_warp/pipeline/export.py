@@ -17,8 +17,8 @@ from ..io.npz import NpzWriter
 from ..io.publish import USD_SUFFIXES, check_output_path
 from ..sim.simulator import Simulator
 
-__all__ = ["OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink", "check_output", "open_writer",
-           "read_frame", "simulate", "write_frame"]
+__all__ = ["OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink", "check_output", "moving",
+           "open_writer", "read_frame", "simulate", "write_frame"]
 
 OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
 STEP_CALL_SECONDS = 0.1
@@ -49,7 +49,9 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     scene's look (textures, textured, sequencing, lights, ground), its heat and its colliders and, with
     ``clip_frames``, store their time samples in value clips of that many frames
     (:class:`~silkflame_warp.io.usd.UsdWriter`); ``names`` and ``clip_set`` go to it too (a shard of
-    a larger export keeps its flames' global names). Frames go in through :func:`write_frame`.
+    a larger export keeps its flames' global names). Where the flames' bases move or turn
+    (:func:`moving`) either writer takes every frame's base poses. Frames go in through
+    :func:`write_frame`.
 
     Raises:
         ParamError: Unknown suffix, a directory, or the file cannot be written.
@@ -64,22 +66,34 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
 
         look = Look.from_scene(scene, heat_base=sim.control.values["heat_base"] if scene.heat else None)
         return UsdWriter(path, model.topology, model.offsets, look, frame_dt=scene.frame_dt, clip_frames=clip_frames,
-                         names=names, **({"clip_set": clip_set} if clip_set else {}))
+                         names=names, moving=moving(sim), **({"clip_set": clip_set} if clip_set else {}))
     return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
-                     start_frame=sim.frame)
+                     start_frame=sim.frame, moving=moving(sim))
+
+
+def moving(sim: Simulator) -> bool:
+    """Whether ``sim``'s flames have base poses to write: their bases move, turn or are keyed over time
+    (its control is directed), or stand turned (the scene's ``orient``). Exactly then
+    :meth:`~silkflame_warp.Simulator.positions` ``(local=True)`` gives each flame's points in its own,
+    turned frame, so a frame's points need its poses to be placed in the world."""
+    return sim.control.directed or bool(sim.scene.orient.any())
 
 
 def read_frame(sim: Simulator, velocities: bool = False) -> dict:
     """``sim``'s current frame as the keyword arguments of a writer's ``write``: local positions, and
-    its velocities, temperatures and colliders where asked for or present (host copies, its own)."""
+    its velocities, temperatures, colliders and base poses (``bases``:
+    :meth:`~silkflame_warp.Simulator.base_poses`) where asked for or present (:func:`moving`), else
+    None (host copies, its own)."""
     scene = sim.scene
     return {"positions": sim.positions(local=True), "velocities": sim.velocities() if velocities else None,
             "temperatures": sim.temperatures() if scene.heat else None,
-            "colliders": sim.collider_geometry() if scene.colliders else None}
+            "colliders": sim.collider_geometry() if scene.colliders else None,
+            "bases": sim.base_poses() if moving(sim) else None}
 
 
 def write_frame(writer, sim: Simulator, velocities: bool = False) -> np.ndarray:
-    """Write ``sim``'s current frame: positions, and its temperatures and colliders where it has them.
+    """Write ``sim``'s current frame: positions, and its temperatures, colliders and base poses where it
+    has them.
 
     Returns:
         The local positions written, ``(n_flames, n_points, 3)`` float32.
@@ -180,7 +194,9 @@ Sink = Callable[[int, dict], None]
 
 ``index`` counts the frames stepped since the call began: 0 for the frame it starts from, then
 one more after every step. ``frame`` is :func:`read_frame`'s dict: host copies of the local
-positions, and of the temperatures and colliders where the scene has them; of the velocities too
+positions, and of the temperatures, colliders and base poses (``bases``, for flames that move or
+turn: a point ``p`` of a flame is at ``translation + rotate(rotation, p)`` in the world) where the
+scene has them; of the velocities too
 where the run writes them or the sink has a true ``velocities`` attribute (the writer gets them
 only when the run writes them). Sinks are called in the calling thread, in the order given, before
 the next step. A sink may keep the arrays but not change them: the writer's thread reads them too.

@@ -1,0 +1,81 @@
+"""The base transform of each flame in a USD export: its mesh's and its light's first xform ops.
+
+A flame's points are in its own frame, so its base transform is what places them in the world: a
+translate op (double precision, so that the float32 points keep their precision however far from
+the origin the flame stands), then, for flames whose bases move or turn, an orient op. A still,
+upright flame has only the translate op, with its offset as the default value. A moving one has
+both, sampled every frame and with no default value: a default authored in the main layer would
+hide the samples of the value clips. :mod:`silkflame_warp.io.usd` describes what is written.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pxr import Gf, Sdf, UsdGeom
+
+from .publish import check_bases
+
+__all__ = ["Bases"]
+
+
+class Bases:
+    """Every flame's base transform: its xform ops, and their samples frame by frame.
+
+    Args:
+        offsets: ``(n_flames, 3)`` world position of each flame's base at rest, metres.
+        moving: Whether the bases move or turn: the ops are then sampled from every frame's poses.
+
+    Attributes:
+        moving: As given.
+        paths: Every sampled op's attribute (after :meth:`define`; none for still flames).
+    """
+
+    def __init__(self, offsets: np.ndarray, moving: bool) -> None:
+        self._offsets, self.moving = offsets, bool(moving)
+        self._ops: list[list[tuple[Sdf.Path, Sdf.Path]]] = [[] for _ in offsets]  # per flame: (translate, orient)
+        self._previous: np.ndarray | None = None  # the last rotations written, (n_flames, 4)
+
+    @property
+    def paths(self) -> list[Sdf.Path]:
+        """Every sampled op's attribute, flame by flame."""
+        return [path for ops in self._ops for pair in ops for path in pair]
+
+    def define(self, xformable: UsdGeom.Xformable, index: int) -> None:
+        """Add flame ``index``'s base ops to ``xformable`` (its mesh, its light), ahead of any other op."""
+        translate = xformable.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
+        if not self.moving:
+            translate.Set(Gf.Vec3d(*self._offsets[index].tolist()))
+            return
+        # Float precision is enough for the rotation: it turns points within a few metres of the base,
+        # so its rounding moves them by well under a micrometre wherever the (double) translate puts
+        # them; and quatf is the orient type DCC importers and USD's own common xform API use.
+        orient = xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
+        self._ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
+
+    def check_frame(self, bases) -> tuple[np.ndarray, np.ndarray] | None:
+        """One frame's ``(translation, rotation)`` (:func:`~silkflame_warp.io.publish.check_bases`), each
+        rotation on the side of the previous frame's (``q`` and ``-q`` are one rotation), so that
+        interpolating between two samples turns the short way round.
+
+        Raises:
+            ParamError: Poses for still flames, none for moving ones, or of the wrong shapes.
+        """
+        poses = check_bases(bases, len(self._offsets), self.moving)
+        if poses is None:
+            return None
+        translation, rotation = poses
+        if self._previous is not None:
+            rotation = np.where((rotation * self._previous).sum(axis=1, keepdims=True) < 0.0, -rotation, rotation)
+        self._previous = rotation
+        return translation, rotation
+
+    def write(self, layer: Sdf.Layer, frame: int, poses: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """Sample every base op at ``frame`` from :meth:`check_frame`'s poses (nothing for still flames)."""
+        if poses is None:
+            return
+        translation, rotation = poses
+        for ops, (x, y, z), (qx, qy, qz, qw) in zip(self._ops, translation.tolist(), rotation.tolist()):
+            position, turn = Gf.Vec3d(x, y, z), Gf.Quatf(qw, qx, qy, qz)
+            for translate, orient in ops:
+                layer.SetTimeSample(translate, frame, position)
+                layer.SetTimeSample(orient, frame, turn)
