@@ -138,7 +138,16 @@ from ..core.look import GROUND_ALBEDO, Look, heat_opacity, heat_tint, reference_
 from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..textures import N_FLAME_TEXTURES
-from .publish import USD_SUFFIXES, FrameWriter, OutputError, StagingDir, check_output_path, output_errors, short_name
+from .publish import (
+    USD_SUFFIXES,
+    FrameWriter,
+    OutputError,
+    StagingDir,
+    check_bases,
+    check_output_path,
+    output_errors,
+    short_name,
+)
 from .usd_bases import Bases
 from .usd_clips import CLIP_SET, Clips
 from .usd_colliders import Colliders
@@ -225,7 +234,7 @@ class UsdWriter(FrameWriter):
         self._lights = Lights(textures, intensity, topology.cloth, speed_ref) if look.lights else None
         self._heat_base = None if look.heat_base is None else _check_heat_base(look.heat_base, n)
         self._colliders = Colliders(look.colliders)
-        self._bases = Bases(self._offsets, moving)
+        self._bases = Bases(self._offsets, moving, self._frame_dt)
         self._n_frames = 0
         self._saved = False
         self._previous: np.ndarray | None = None
@@ -261,8 +270,10 @@ class UsdWriter(FrameWriter):
 
         Args:
             positions: ``(n_flames, n_points, 3)`` local-frame point positions, metres.
-            velocities: Optional array of the same shape, m/s; written as the meshes'
-                ``velocities`` (motion blur) and used by texture sequencing and the lights.
+            velocities: Optional array of the same shape, world m/s; written as the meshes'
+                ``velocities`` (motion blur) and used by texture sequencing and the lights; for moving
+                flames, taken relative to the base's motion and turned into the flame's frame
+                (:meth:`~silkflame_warp.io.usd_bases.Bases.local_velocities`), as the points are.
             temperatures: ``(n_flames, n_points)`` point temperatures, kelvins above ambient;
                 required when the writer was made with ``heat_base``.
             colliders: ``(a, b, radius)`` world geometry of the colliders, as
@@ -283,11 +294,11 @@ class UsdWriter(FrameWriter):
             raise RuntimeError("UsdWriter.write() after close() or abort()")
         shape = (len(self._offsets), self._topology.n_points, 3)
         positions = _check_frame("positions", positions, shape)
+        poses = check_bases(bases, shape[0], self._bases.moving)
         if velocities is not None:
-            velocities = _check_frame("velocities", velocities, shape)
+            velocities = self._bases.local_velocities(_check_frame("velocities", velocities, shape), positions, poses)
         heat = self._heat_fractions(temperatures, shape[:2])
         geometry = self._colliders.check_frame(colliders)
-        poses = self._bases.check_frame(bases)
         frame = self._n_frames
         if self._clips.starts_at(frame):
             with output_errors(self.path, "saving a value clip"):

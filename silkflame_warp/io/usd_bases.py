@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom
 
-from .publish import check_bases
+from ..core.transforms import quat_conjugate, quat_rotate
 
 __all__ = ["Bases"]
 
@@ -24,16 +24,17 @@ class Bases:
     Args:
         offsets: ``(n_flames, 3)`` world position of each flame's base at rest, metres.
         moving: Whether the bases move or turn: the ops are then sampled from every frame's poses.
+        frame_dt: Seconds between frames.
 
     Attributes:
         moving: As given.
         paths: Every sampled op's attribute (after :meth:`define`; none for still flames).
     """
 
-    def __init__(self, offsets: np.ndarray, moving: bool) -> None:
-        self._offsets, self.moving = offsets, bool(moving)
+    def __init__(self, offsets: np.ndarray, moving: bool, frame_dt: float) -> None:
+        self._offsets, self.moving, self._frame_dt = offsets, bool(moving), frame_dt
         self._ops: list[list[tuple[Sdf.Path, Sdf.Path]]] = [[] for _ in offsets]  # per flame: (translate, orient)
-        self._previous: np.ndarray | None = None  # the last rotations written, (n_flames, 4)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None  # the last poses written
 
     @property
     def paths(self) -> list[Sdf.Path]:
@@ -52,27 +53,36 @@ class Bases:
         orient = xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
         self._ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
 
-    def check_frame(self, bases) -> tuple[np.ndarray, np.ndarray] | None:
-        """One frame's ``(translation, rotation)`` (:func:`~silkflame_warp.io.publish.check_bases`), each
-        rotation on the side of the previous frame's (``q`` and ``-q`` are one rotation), so that
-        interpolating between two samples turns the short way round.
+    def local_velocities(self, velocities: np.ndarray, positions: np.ndarray,
+                         poses: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+        """World point ``velocities`` as the flames' meshes take them: relative to the base's own motion and
+        in the flame's frame, like the points (unchanged for still flames).
 
-        Raises:
-            ParamError: Poses for still flames, none for moving ones, or of the wrong shapes.
+        The base's motion at a point is the velocity the point would have if it were fixed to the
+        base, from the base's move since the previous frame written (none before the first):
+        ``(T - T' + rotate(R, p) - rotate(R', p)) / frame_dt`` for local point ``p``, the base at
+        ``(T, R)`` now and ``(T', R')`` then.
+
+        Args:
+            velocities: ``(n_flames, n_points, 3)`` world velocities, m/s.
+            positions: ``(n_flames, n_points, 3)`` local positions, metres.
+            poses: This frame's ``(translation, rotation)``
+                (:func:`~silkflame_warp.io.publish.check_bases`), None for still flames.
         """
-        poses = check_bases(bases, len(self._offsets), self.moving)
         if poses is None:
-            return None
-        translation, rotation = poses
-        if self._previous is not None:
-            rotation = np.where((rotation * self._previous).sum(axis=1, keepdims=True) < 0.0, -rotation, rotation)
-        self._previous = rotation
-        return translation, rotation
+            return velocities
+        translation, rotation = (pose[:, None, :] for pose in poses)
+        before, turned = (translation, rotation) if self._previous is None \
+            else (pose[:, None, :] for pose in self._previous)
+        now = quat_rotate(rotation, positions)
+        carried = (translation - before + now - quat_rotate(turned, positions)) / self._frame_dt
+        return quat_rotate(quat_conjugate(rotation), velocities - carried).astype(np.float32)
 
     def write(self, layer: Sdf.Layer, frame: int, poses: tuple[np.ndarray, np.ndarray] | None) -> None:
-        """Sample every base op at ``frame`` from :meth:`check_frame`'s poses (nothing for still flames)."""
+        """Sample every base op at ``frame`` from this frame's poses (nothing for still flames: None)."""
         if poses is None:
             return
+        self._previous = poses
         translation, rotation = poses
         for ops, (x, y, z), (qx, qy, qz, qw) in zip(self._ops, translation.tolist(), rotation.tolist()):
             position, turn = Gf.Vec3d(x, y, z), Gf.Quatf(qw, qx, qy, qz)
