@@ -3,8 +3,8 @@
 Usage: ``python blender_probe.py -- JOBS.json RESULT.json`` (a Python with bpy), or through
 ``blender -b --python``. Each job opens one file into an empty scene, either a USD file with
 Blender's importer (``"usd"``) or with the package's import script (``"usd"`` plus ``"keys"``),
-or a saved .blend (``"blend"``), and records, at each of its ``"frames"``: every object's name,
-type and parent; every mesh's world-space vertices, per-vertex UVs, attributes and what feeds its
+or a saved .blend (``"blend"``), and records every object's name, type, parent, modifiers and
+constraints and, at each of its ``"frames"``: every mesh's world-space vertices, per-vertex UVs, attributes and what feeds its
 material's colour and alpha; every light's world position, energy and colour. A ``"render"``
 job also renders the scene with Cycles on the CPU into a PNG.
 """
@@ -125,6 +125,7 @@ def run(job):
     out["frame_range"] = [scene.frame_start, scene.frame_end]
     out["objects"] = {o.name: {"type": o.type, "parent": o.parent.name if o.parent else None,
                                "modifiers": [m.type for m in o.modifiers],
+                               "constraints": [c.type for c in o.constraints],
                                "materials": [material_info(s.material) for s in o.material_slots if s.material],
                                "attributes": [a.name for a in o.data.attributes] if o.type == "MESH" else [],
                                "keys": {f"{c.data_path}[{c.array_index}]": [len(c.keyframe_points),

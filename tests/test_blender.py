@@ -3,7 +3,8 @@
 Blender runs in its own process: a ``blender`` executable or a Python 3.11 with the ``bpy`` wheel
 (``pip install "bpy==4.5.*"``), named by ``SILKFLAME_BLENDER`` or found as
 :func:`silkflame_warp.io.blender.find_blender` finds it. Without one these tests are skipped.
-Blender runs twice in all: once through ``silkflame blender-import``, once to probe every file.
+Blender runs three times in all: twice through ``silkflame blender-import`` (the torch, and a torch
+carried and turned), once to probe every file.
 """
 
 from __future__ import annotations
@@ -20,7 +21,9 @@ import pytest
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom  # noqa: E402
 
+import silkflame_warp as sf  # noqa: E402
 from silkflame_warp import Scene, Simulator  # noqa: E402
+from silkflame_warp.core.transforms import quat_rotate  # noqa: E402
 from silkflame_warp.app.cli import main  # noqa: E402
 from silkflame_warp.io.blender import SCRIPT, blender_command, blender_keys, find_blender  # noqa: E402
 from silkflame_warp.io.usd_lights import LIGHT_TOLERANCE  # noqa: E402
@@ -38,7 +41,12 @@ SCENES = {  # job name: (scene, file suffix)
     "hearth": ("hearth", ".usdc"),
     "colliders": ("torch_sphere", ".usda"),
     "sequenced": ("variety", ".usdc"),
+    "carried": ("torch", ".usdc"),
 }
+CARRY = sf.Motion(path=[[0.0, 0, 0, 0], [0.06, 3.0, 0.5, 1.0], [0.12, 0.0, 1.0, 2.0], [0.18, -3.0, 0.5, 1.0],
+                         [0.24, 0.0, 0.0, 0.0]],
+                   rotate=[[0.0, 0, 0, 0], [0.12, 25.0, 90.0, -10.0], [0.24, 0.0, 180.0, 0.0]], interp="smooth")
+"""The carried torch: swung through a loop, turned half round about Y and tilted on the way."""
 
 
 def to_blender(points):
@@ -67,6 +75,9 @@ def export(folder: Path, name: str) -> Export:
     scene = Scene.load(scene_name)
     if name == "sequenced":
         scene = dataclasses.replace(scene, sequencing=True)
+    if name == "carried":  # drag on, so the silk trails
+        scene = dataclasses.replace(scene, motion=CARRY, orient=[10.0, 0.0, 0.0],
+                                    params=dataclasses.replace(scene.params, drag=0.5))
     sim = Simulator(scene, device="cpu")
     path = folder / f"{name}{suffix}"
     writer = open_writer(path, sim, FRAMES + 1)
@@ -75,7 +86,8 @@ def export(folder: Path, name: str) -> Export:
         if frame:
             sim.step(1)
         write_frame(writer, sim)
-        world.append(sim.positions(local=True).astype(np.float64) + sim.model.offsets[:, None, :])
+        translation, rotation = sim.base_poses()  # still flames: their offsets, unturned
+        world.append(translation[:, None, :] + quat_rotate(rotation[:, None, :], sim.positions(local=True)))
     writer.close()
     return Export(path, scene, world)
 
@@ -86,8 +98,9 @@ def seen(blender, tmp_path_factory):
     folder = tmp_path_factory.mktemp("blender")
     exports = {name: export(folder, name) for name in SCENES}
     # the import helper, end to end: the command line writes a .blend for the torch
-    assert main(["blender-import", str(exports["torch"].path), "--out", str(folder / "torch.blend"),
-                 "--blender", blender]) == 0
+    for name in ("torch", "carried"):
+        assert main(["blender-import", str(exports[name].path), "--out", str(folder / f"{name}.blend"),
+                     "--blender", blender]) == 0
     jobs = [{"name": name, "usd": str(e.path), "frames": CHECKED} for name, e in exports.items()]
     jobs.append({"name": "colliders_guides", "usd": str(exports["colliders"].path), "frames": [0],
                  "options": {"import_guide": True}})
@@ -95,6 +108,7 @@ def seen(blender, tmp_path_factory):
         keys = folder / f"{name}.keys.json"
         keys.write_text(json.dumps(blender_keys(exports[name].path)))
         jobs.append({"name": f"{name}_helper", "usd": str(exports[name].path), "keys": str(keys), "frames": CHECKED})
+    jobs.append({"name": "carried_blend", "blend": str(folder / "carried.blend"), "frames": CHECKED})
     jobs.append({"name": "torch_blend", "blend": str(folder / "torch.blend"), "frames": CHECKED,
                  "render": {"out": str(folder / "torch.png"), "size": [48, 64], "samples": 8, "frame": FRAMES,
                             "camera": [0.0, -30.0, 5.5], "lens": 50.0}})
@@ -146,6 +160,26 @@ def test_uvs_image_and_alpha_for_every_flame(seen, name):
         for socket in ("base_color", "emission", "alpha"):
             feeding = [(kind, output) for kind, _, output, _ in material[socket]]
             assert ("ShaderNodeTexImage", "Alpha" if socket == "alpha" else "Color") in feeding, socket
+
+
+def test_a_carried_torch_imported_with_the_helper_is_where_the_usd_puts_it(seen):
+    """``silkflame blender-import`` of a moving flame: Blender reads the base's time-sampled translate and
+    orient into the objects' transforms (a Transform Cache constraint), so the vertices are where USD's
+    own composition of the xform ops puts them, frame by frame."""
+    exports, results, _ = seen
+    e, got = exports["carried"], results["carried_blend"]
+    stage = Usd.Stage.Open(str(e.path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Flames/flame_0000"))
+    assert [op.GetOpName() for op in mesh.GetOrderedXformOps()] == ["xformOp:translate", "xformOp:orient"]
+    for name in ("flame_0000", "flame_0000_light"):
+        assert got["objects"][name]["constraints"] == ["TRANSFORM_CACHE"]
+    for frame in CHECKED:
+        matrix = np.array(mesh.ComputeLocalToWorldTransform(Usd.TimeCode(frame)))  # row vectors: p M
+        usd = np.array(mesh.GetPointsAttr().Get(frame), dtype=np.float64) @ matrix[:3, :3] + matrix[3, :3]
+        vertices = np.array(got["frames"][str(frame)]["meshes"]["flame_0000"]["vertices"])
+        np.testing.assert_allclose(vertices, to_blender(usd), rtol=0, atol=1e-5)
+    base = [np.array(got["frames"][str(f)]["meshes"]["flame_0000"]["vertices"])[:10].mean(axis=0) for f in CHECKED]
+    assert np.linalg.norm(base[1] - base[0]) > 1.0  # carried, not left standing
 
 
 def test_the_atlas_cell_follows_the_sequence(seen):

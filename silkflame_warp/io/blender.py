@@ -1,7 +1,9 @@
 """Opening an exported USD file in Blender, with what Blender's USD importer does not read.
 
 Blender (4.5 LTS) imports the flames' animated meshes, UVs, textures with alpha, the sequencing
-atlas cell (a time-sampled ``primvars:st``) and lights that follow the flames. It does not read
+atlas cell (a time-sampled ``primvars:st``), lights that follow the flames, and the time-sampled
+translate and orient of flames whose bases move or turn (each object gets a Transform Cache
+constraint that reads them, so the flames are carried and turned as in the USD). It does not read
 the stage's frame rate, a light's intensity and colour after time 0, or a material that
 multiplies a texture by a primvar. :func:`import_into_blender` (the ``silkflame blender-import``
 command) reads those from the USD file here, runs Blender on the packaged script

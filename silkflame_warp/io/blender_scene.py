@@ -10,8 +10,8 @@ USD file with the USD bindings, hands it over as a JSON file of "keys", and runs
     blender -b --factory-startup --python blender_scene.py -- FILE.usd KEYS.json OUT.blend
 
 What it does, on top of ``bpy.ops.wm.usd_import`` (which already brings in the animated meshes
-through a MeshSequenceCache, their UVs, the texture materials with alpha, and point lights that
-follow the flames):
+through a MeshSequenceCache, their UVs, the texture materials with alpha, point lights that
+follow the flames, and the moving flames' base transforms through Transform Cache constraints):
 
 * sets the scene's frame rate to the stage's ``framesPerSecond`` (Blender keeps its 24 fps);
 * keys every flame light's energy and colour on every frame from ``inputs:intensity`` and
