@@ -4,9 +4,9 @@ Usage: ``python blender_probe.py -- JOBS.json RESULT.json`` (a Python with bpy),
 ``blender -b --python``. Each job opens one file into an empty scene, either a USD file with
 Blender's importer (``"usd"``) or with the package's import script (``"usd"`` plus ``"keys"``),
 or a saved .blend (``"blend"``), and records every object's name, type, parent, modifiers and
-constraints and, at each of its ``"frames"``: every mesh's world-space vertices, per-vertex UVs, attributes and what feeds its
-material's colour and alpha; every light's world position, energy and colour. A ``"render"``
-job also renders the scene with Cycles on the CPU into a PNG.
+constraints and, at each of its ``"frames"``: every mesh's world-space vertices, per-vertex UVs,
+attributes and what feeds its material's colour and alpha; every light's world position, energy
+and colour. A ``"render"`` job also renders the scene with Cycles on the CPU into a PNG.
 """
 
 import functools

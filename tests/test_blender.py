@@ -23,8 +23,8 @@ from pxr import Usd, UsdGeom  # noqa: E402
 
 import silkflame_warp as sf  # noqa: E402
 from silkflame_warp import Scene, Simulator  # noqa: E402
-from silkflame_warp.core.transforms import quat_rotate  # noqa: E402
 from silkflame_warp.app.cli import main  # noqa: E402
+from silkflame_warp.core.transforms import quat_rotate  # noqa: E402
 from silkflame_warp.io.blender import SCRIPT, blender_command, blender_keys, find_blender  # noqa: E402
 from silkflame_warp.io.usd_lights import LIGHT_TOLERANCE  # noqa: E402
 from silkflame_warp.io.usd_looks import ATLAS_COLUMNS, SEQUENCE_RATE  # noqa: E402

@@ -303,6 +303,23 @@ def test_npz_shards_load_as_the_single_process_array(nodes, unshared, tmp_path):
     assert isinstance(mapped, np.memmap) and np.array_equal(mapped, positions)
 
 
+def test_shards_of_moving_flames_equal_the_single_process_run(nodes, tmp_path):
+    """Carried, turning, oriented flames with drag: every shard writes its flames' base poses as the
+    single process does, in USD (value clips) and in .npz."""
+    motion = sf.Motion(path=[[0.0, 0, 0, 0], [0.08, 2.0, 1.0, -1.0]], rotate=[[0.0, 0, 0, 0], [0.08, 10.0, 120.0, 0.0]],
+                       interp="smooth")
+    scene = varied_scene(5, 8, motion=motion, orient=np.linspace([0.0, 0.0, 0.0], [30.0, 60.0, 0.0], 5))
+    scene = dataclasses.replace(scene, params=dataclasses.replace(scene.params, drag=0.3))
+    reference = single(scene, tmp_path / "single.usda", clip_frames=3)
+    report = sf.farm.run(scene, tmp_path / "farm.usda", shards=2, clip_frames=3)
+    assert [(s.start, s.stop) for s in report.shards] == [(0, 2), (2, 5)]
+    assert_same_stage(report.path, reference)
+    reference = single(scene, tmp_path / "single.npz")
+    report = sf.farm.run(scene, tmp_path / "farm.npz", shards=2)
+    for name in ("positions", "base_translation", "base_rotation"):
+        assert np.array_equal(load_npz(report.path, name=name), load_npz(reference, name=name)), name  # bit for bit
+
+
 # ---------------------------------------------------------------------------- resume, faults
 
 
