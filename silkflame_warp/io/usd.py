@@ -8,9 +8,10 @@ Stage layout (every prim's name is unique in the file and says what it belongs t
 flattens the hierarchy into one list of objects keeps them apart and in order)::
 
     /Flames                      Xform, the default prim
-        flame_0000               Mesh, translate op (double) = the flame's world offset; points in
-                                 the flame's local frame
-        flame_0000_light         SphereLight: translate (double) = the offset, then
+        flame_0000               Mesh, translate op (double) = the flame's world offset (then, for
+                                 moving flames, an orient op; both sampled); points in the flame's
+                                 local frame
+        flame_0000_light         SphereLight: the flame's translate (and orient), then
                                  translate:centroid (float), the flame's centroid (unless lights are off)
         ...
         ground                   Mesh, the ground plane at Y = 0 (only with Look.ground)
@@ -35,6 +36,18 @@ cloth deforms every frame, so normals would be as large as the points themselves
 derive them from the points of an unsubdivided mesh anyway. ``primvars:silkflame:texture``
 (constant int) records the flame's texture index. Meshes are bound to their material with
 ``UsdShade.MaterialBindingAPI``.
+
+Moving flames (a writer made with ``moving``: the flames' bases move, turn or are keyed, or stand
+turned): the mesh's translate op (double) is followed by an orient op (``quatf``), and both are
+sampled every frame from the base poses each frame is written with (``bases``: the base's world
+position, and its rotation about that point), with no default value (one in the main layer would
+hide the value clips' samples). The points stay in the flame's own frame, base at the origin and
+turned with it, so ``ComputeLocalToWorldTransform`` of the mesh applied to them gives the world
+positions, and the light, with the same two ops ahead of its centroid op, follows. Velocities are
+in that frame too, relative to the base's own motion over the last frame
+(:meth:`~silkflame_warp.io.usd_bases.Bases.local_velocities`), so motion blur does not count the
+carry twice, and the speed that sequencing and the lights use is the flame's own. Still, upright
+flames have the translate op alone, its offset the one unsampled value.
 
 Flame lights (:attr:`Look.lights`, the default): each flame ``NAME`` has a ``UsdLux.SphereLight``
 beside it, ``NAME_light``, whose ``translate:centroid`` op (float, after the double translate of
