@@ -159,7 +159,7 @@ def test_npz_holds_the_poses_and_they_place_the_points(tmp_path, world):
             np.testing.assert_allclose(placed, world[frame], rtol=0, atol=1e-5)
             np.testing.assert_allclose(archive["positions"][frame], world[frame], rtol=0, atol=1e-5)
     assert np.array_equal(load_npz(path, name="base_rotation"), rotation)
-    with pytest.raises(ParamError, match="no array 'velocities'.*positions"):
+    with pytest.raises(ParamError, match=r"^\S+: no array .velocities.: this archive holds .*positions"):
         load_npz(path, name="velocities")
 
 

@@ -259,9 +259,12 @@ def _array(path: Path, name: str, mmap: bool) -> np.ndarray:
     try:
         with zipfile.ZipFile(path) as archive:
             held = [entry.removesuffix(".npy") for entry in archive.namelist()]
-            if name not in held:
-                raise ParamError(f"{path}: no array {name!r}: this archive holds {', '.join(held)}")
-            info = archive.getinfo(f"{name}.npy")
+            info = archive.getinfo(f"{name}.npy") if name in held else None
+    except (OSError, zipfile.BadZipFile) as e:
+        raise ParamError(f"{path}: cannot read {name}: {e}") from None
+    if info is None:
+        raise ParamError(f"{path}: no array {name!r}: this archive holds {', '.join(held)}")
+    try:
         if not mmap or info.compress_type != zipfile.ZIP_STORED:
             with np.load(path) as data:
                 return data[name]
@@ -277,7 +280,7 @@ def _array(path: Path, name: str, mmap: bool) -> np.ndarray:
             shape, fortran, dtype = read_header(f)
             offset = f.tell()
         return np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+    except (OSError, KeyError, ValueError) as e:
         raise ParamError(f"{path}: cannot read {name}: {e}") from None
 
 
