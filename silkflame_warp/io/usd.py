@@ -8,9 +8,10 @@ Stage layout (every prim's name is unique in the file and says what it belongs t
 flattens the hierarchy into one list of objects keeps them apart and in order)::
 
     /Flames                      Xform, the default prim
-        flame_0000               Mesh, translate op (double) = the flame's world offset; points in
-                                 the flame's local frame
-        flame_0000_light         SphereLight: translate (double) = the offset, then
+        flame_0000               Mesh, translate op (double) = the flame's world offset (then, for
+                                 moving flames, an orient op; both sampled); points in the flame's
+                                 local frame
+        flame_0000_light         SphereLight: the flame's translate (and orient), then
                                  translate:centroid (float), the flame's centroid (unless lights are off)
         ...
         ground                   Mesh, the ground plane at Y = 0 (only with Look.ground)
@@ -35,6 +36,18 @@ cloth deforms every frame, so normals would be as large as the points themselves
 derive them from the points of an unsubdivided mesh anyway. ``primvars:silkflame:texture``
 (constant int) records the flame's texture index. Meshes are bound to their material with
 ``UsdShade.MaterialBindingAPI``.
+
+Moving flames (a writer made with ``moving``: the flames' bases move, turn or are keyed, or stand
+turned): the mesh's translate op (double) is followed by an orient op (``quatf``), and both are
+sampled every frame from the base poses each frame is written with (``bases``: the base's world
+position, and its rotation about that point), with no default value (one in the main layer would
+hide the value clips' samples). The points stay in the flame's own frame, base at the origin and
+turned with it, so ``ComputeLocalToWorldTransform`` of the mesh applied to them gives the world
+positions, and the light, with the same two ops ahead of its centroid op, follows. Velocities are
+in that frame too, relative to the base's own motion over the last frame
+(:meth:`~silkflame_warp.io.usd_bases.Bases.local_velocities`), so motion blur does not count the
+carry twice, and the speed that sequencing and the lights use is the flame's own. Still, upright
+flames have the translate op alone, its offset the one unsampled value.
 
 Flame lights (:attr:`Look.lights`, the default): each flame ``NAME`` has a ``UsdLux.SphereLight``
 beside it, ``NAME_light``, whose ``translate:centroid`` op (float, after the double translate of
@@ -138,7 +151,17 @@ from ..core.look import GROUND_ALBEDO, Look, heat_opacity, heat_tint, reference_
 from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..textures import N_FLAME_TEXTURES
-from .publish import USD_SUFFIXES, FrameWriter, OutputError, StagingDir, check_output_path, output_errors, short_name
+from .publish import (
+    USD_SUFFIXES,
+    FrameWriter,
+    OutputError,
+    StagingDir,
+    check_bases,
+    check_output_path,
+    output_errors,
+    short_name,
+)
+from .usd_bases import Bases
 from .usd_clips import CLIP_SET, Clips
 from .usd_colliders import Colliders
 from .usd_lights import Lights
@@ -184,6 +207,9 @@ class UsdWriter(FrameWriter):
         clip_frames: Frames per value clip; ``None`` keeps every sample in the main layer.
         clip_set: Name of the value-clip set (with ``clip_frames``). Layers that one stage
             composes (the shards of a farmed export) need distinct names.
+        moving: Whether the flames' bases move or turn (a directed or oriented scene): their
+            translate and orient ops are then sampled from the poses every frame is written with
+            (:meth:`write`'s ``bases``); else each flame's offset is its translate op's one value.
 
     Raises:
         ParamError: A bad suffix, an unwritable destination or an invalid argument.
@@ -201,6 +227,7 @@ class UsdWriter(FrameWriter):
         names: list[str] | None = None,
         clip_frames: int | None = None,
         clip_set: str = CLIP_SET,
+        moving: bool = False,
     ) -> None:
         if not isinstance(look, Look):
             raise ParamError(f"look must be a silkflame_warp.Look, not {type(look).__name__}")
@@ -220,6 +247,7 @@ class UsdWriter(FrameWriter):
         self._lights = Lights(textures, intensity, topology.cloth, speed_ref) if look.lights else None
         self._heat_base = None if look.heat_base is None else _check_heat_base(look.heat_base, n)
         self._colliders = Colliders(look.colliders)
+        self._bases = Bases(self._offsets, moving, self._frame_dt)
         self._n_frames = 0
         self._saved = False
         self._previous: np.ndarray | None = None
@@ -243,24 +271,32 @@ class UsdWriter(FrameWriter):
             self._staging.discard()
             raise
         root = self._stage.GetRootLayer()
+        sampled = [attr for attrs in [*self._animated, *self._colliders.attrs] for attr in attrs.values()]
         self._declared = [(attr, root.GetAttributeAtPath(attr).typeName)  # what every value clip declares
-                          for attrs in [*self._animated, *self._colliders.attrs] for attr in attrs.values()]
+                          for attr in [*sampled, *self._bases.paths]]
 
     # ----------------------------------------------------------------------------- public API
 
     def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *,
-              temperatures: np.ndarray | None = None, colliders=None) -> None:
+              temperatures: np.ndarray | None = None, colliders=None, bases=None) -> None:
         """Append one frame at time code = the number of frames written before it.
 
         Args:
             positions: ``(n_flames, n_points, 3)`` local-frame point positions, metres.
-            velocities: Optional array of the same shape, m/s; written as the meshes'
-                ``velocities`` (motion blur) and used by texture sequencing and the lights.
+            velocities: Optional array of the same shape, world m/s; written as the meshes'
+                ``velocities`` (motion blur) and used by texture sequencing and the lights; for moving
+                flames, taken relative to the base's motion and turned into the flame's frame
+                (:meth:`~silkflame_warp.io.usd_bases.Bases.local_velocities`), as the points are.
             temperatures: ``(n_flames, n_points)`` point temperatures, kelvins above ambient;
                 required when the writer was made with ``heat_base``.
             colliders: ``(a, b, radius)`` world geometry of the colliders, as
                 :meth:`silkflame_warp.Simulator.collider_geometry` gives; required when the
                 writer was made with ``colliders``.
+            bases: ``(translation, rotation)`` of every flame's base, ``(n_flames, 3)`` world metres
+                and ``(n_flames, 4)`` unit quaternions ``(x, y, z, w)``, as
+                :meth:`silkflame_warp.Simulator.base_poses` gives: a point ``p`` of ``positions`` is
+                at ``translation + rotate(rotation, p)``. Required when the writer was made with
+                ``moving``, refused otherwise.
 
         Raises:
             ParamError: An array of the wrong shape, or a missing one.
@@ -271,8 +307,9 @@ class UsdWriter(FrameWriter):
             raise RuntimeError("UsdWriter.write() after close() or abort()")
         shape = (len(self._offsets), self._topology.n_points, 3)
         positions = _check_frame("positions", positions, shape)
+        poses = check_bases(bases, shape[0], self._bases.moving)
         if velocities is not None:
-            velocities = _check_frame("velocities", velocities, shape)
+            velocities = self._bases.local_velocities(_check_frame("velocities", velocities, shape), positions, poses)
         heat = self._heat_fractions(temperatures, shape[:2])
         geometry = self._colliders.check_frame(colliders)
         frame = self._n_frames
@@ -285,6 +322,7 @@ class UsdWriter(FrameWriter):
         speed = self._mean_speed(positions, velocities) if self._looks.sequencing or self._lights else None
         with Sdf.ChangeBlock():
             self._write_meshes(layer, frame, positions, velocities, heat)
+            self._bases.write(layer, frame, poses)
             if self._looks.sequencing:
                 self._looks.write(layer, frame, self._animated, speed)
             self._colliders.write(layer, frame, geometry)
@@ -356,8 +394,8 @@ class UsdWriter(FrameWriter):
         stage.SetDefaultPrim(root.GetPrim())
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
-        for name, offset, texture, material in zip(self._names, self._offsets, self._looks.textures, materials):
-            self._define_flame(stage, name, offset, int(texture), material)
+        for flame, (name, texture, material) in enumerate(zip(self._names, self._looks.textures, materials)):
+            self._define_flame(stage, flame, name, int(texture), material)
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -382,12 +420,12 @@ class UsdWriter(FrameWriter):
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(Looks.define_ground(stage, material))
 
     def _define_flame(
-        self, stage: Usd.Stage, name: str, offset: np.ndarray, texture: int, material: UsdShade.Material
+        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material
     ) -> None:
-        """The flame's mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
+        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
         topo = self._topology
         mesh = UsdGeom.Mesh.Define(stage, ROOT.AppendChild(name))
-        mesh.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(*offset.tolist()))
+        self._bases.define(mesh, flame)
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * len(topo.faces)))
         mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(topo.faces.ravel().astype(np.int32)))
         mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
@@ -410,7 +448,8 @@ class UsdWriter(FrameWriter):
             animated["displayOpacity"] = primvars.CreatePrimvar(
                 "displayOpacity", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex).GetAttr().GetPath()
         if self._lights:  # beside the mesh
-            animated.update(self._lights.define(stage, ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"), offset))
+            animated.update(self._lights.define(stage, ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"),
+                                                lambda light: self._bases.define(light, flame)))
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
 
