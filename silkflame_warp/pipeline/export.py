@@ -66,17 +66,9 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
 
         look = Look.from_scene(scene, heat_base=sim.control.values["heat_base"] if scene.heat else None)
         return UsdWriter(path, model.topology, model.offsets, look, frame_dt=scene.frame_dt, clip_frames=clip_frames,
-                         names=names, moving=moving(sim), **({"clip_set": clip_set} if clip_set else {}))
+                         names=names, moving=sim.moving, **({"clip_set": clip_set} if clip_set else {}))
     return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
-                     start_frame=sim.frame, moving=moving(sim))
-
-
-def moving(sim: Simulator) -> bool:
-    """Whether ``sim``'s flames have base poses to write: their bases move, turn or are keyed over time
-    (its control is directed), or stand turned (the scene's ``orient``). Exactly then
-    :meth:`~silkflame_warp.Simulator.positions` ``(local=True)`` gives each flame's points in its own,
-    turned frame, so a frame's points need its poses to be placed in the world."""
-    return sim.control.directed or bool(sim.scene.orient.any())
+                     start_frame=sim.frame, moving=sim.moving)
 
 
 def read_frame(sim: Simulator, velocities: bool = False) -> dict:
@@ -88,7 +80,7 @@ def read_frame(sim: Simulator, velocities: bool = False) -> dict:
     return {"positions": sim.positions(local=True), "velocities": sim.velocities() if velocities else None,
             "temperatures": sim.temperatures() if scene.heat else None,
             "colliders": sim.collider_geometry() if scene.colliders else None,
-            "bases": sim.base_poses() if moving(sim) else None}
+            "bases": sim.base_poses() if sim.moving else None}
 
 
 def write_frame(writer, sim: Simulator, velocities: bool = False) -> np.ndarray:

@@ -231,6 +231,14 @@ class Simulator:
         """
         self.control.move_bases(self.time, self.scene.frame_dt, translation, rotation, flames)
 
+    @property
+    def moving(self) -> bool:
+        """Whether the flames have base poses to place them: their bases move, turn or are keyed over time
+        (the control is directed), or stand turned (the scene's ``orient``). Exactly then
+        :meth:`positions` ``(local=True)`` gives each flame's points in its own, turned frame, and writers
+        store the poses beside them."""
+        return self.control.directed or bool(self.scene.orient.any())
+
     def base_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Every flame's base now (at :attr:`time`), world space: ``(translation, rotation)``, ``(n_flames, 3)``
         float64 metres and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z, w)``. A point of
@@ -361,8 +369,7 @@ class Simulator:
                 flame that never turns, the exact float32 simulation values) instead of world space (the
                 base's translation added, in float64; see :meth:`base_poses`).
         """
-        turned = self.control.directed or self.scene.orient.any()
-        if local and not turned:
+        if local and not self.moving:
             return self._read("x", self.state.x)
         if local:
             _, rotation = self.base_poses()
