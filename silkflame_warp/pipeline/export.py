@@ -17,7 +17,7 @@ from ..io.npz import NpzWriter
 from ..io.publish import USD_SUFFIXES, check_output_path
 from ..sim.simulator import Simulator
 
-__all__ = ["OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink", "check_output", "moving",
+__all__ = ["OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink", "check_output",
            "open_writer", "read_frame", "simulate", "write_frame"]
 
 OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
