@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["IDENTITY", "euler_xyz", "quat_conjugate", "quat_matrix", "quat_multiply", "quat_rotate", "slerp"]
+__all__ = ["IDENTITY", "euler_xyz", "quat_conjugate", "quat_euler_xyz", "quat_matrix", "quat_multiply", "quat_rotate",
+           "slerp"]
 
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 """The rotation that turns nothing."""
@@ -28,6 +29,20 @@ def euler_xyz(degrees) -> np.ndarray:
     degrees = np.asarray(degrees, dtype=np.float64)
     qx, qy, qz = (_axis_quat(k, degrees[..., k]) for k in range(3))
     return quat_multiply(qz, quat_multiply(qy, qx))
+
+
+def quat_euler_xyz(q) -> np.ndarray:
+    """Euler angles ``(..., 3)`` in degrees, order XYZ, of unit quaternions ``q (..., 4)``: the inverse of
+    :func:`euler_xyz`, with X and Z in -180..180 and Y in -90..90. At Y = +-90 (gimbal lock) Z is 0 and X
+    takes the whole turn about the remaining axis. A sequence of rotations gets angles that jump where
+    they wrap round; a caller that interpolates them channel by channel unwraps them first."""
+    m = quat_matrix(q)
+    cos_y = np.hypot(m[..., 0, 0], m[..., 1, 0])
+    locked = cos_y < 1e-12
+    y = np.arctan2(-m[..., 2, 0], cos_y)
+    x = np.where(locked, np.arctan2(-m[..., 2, 0] * m[..., 0, 1], m[..., 1, 1]), np.arctan2(m[..., 2, 1], m[..., 2, 2]))
+    z = np.where(locked, 0.0, np.arctan2(m[..., 1, 0], m[..., 0, 0]))
+    return np.degrees(np.stack([x, y, z], axis=-1))
 
 
 def quat_multiply(a, b) -> np.ndarray:
