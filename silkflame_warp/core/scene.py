@@ -27,6 +27,11 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     rotate = [[0.0, 0, 0, 0], [3.0, 0, 180, 0]]                  # t (s), rx, ry, rz (degrees, XYZ)
     interp = "smooth"            # linear | smooth (C1 through the keys)
 
+    [emit]                       # or: the flames placed from a USD layout stage (instead of [layout], [motion];
+    stage = "shot.usda"          #   see silkflame_warp.core.emit and silkflame_warp.load_scene)
+    prims = ["/World/Torches/*"]
+    follow = true
+
     [params]                     # silkflame_warp.FlameParams fields; each value is one of:
     stiffness = 100.0            #   a scalar (a 3-list for wind and air) for every flame,
     mass = [9.0, 10.0, 11.0]     #   a list with one value per flame,
@@ -48,7 +53,9 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     path = [[1.0, -12.0, 0.0, 0.0], [5.0, 12.0, 0.0, 0.0]]   # optional [t, dx, dy, dz] keys
 
 Unknown keys are errors. Scene files shipped with the package are found by name
-(``Scene.load("torch")``); :func:`builtin_scenes` lists them.
+(``Scene.load("torch")``); :func:`builtin_scenes` lists them. A file with ``[emit]`` reads a USD stage,
+which the io layer does: load it with :func:`silkflame_warp.load_scene`, which reads every scene file
+(:meth:`Scene.load` reads those without ``[emit]``).
 """
 
 from __future__ import annotations
@@ -59,10 +66,11 @@ import tomllib
 from dataclasses import InitVar, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
+from .emit import Emit, Placement, Shot
 from .memory import check_host_memory
 from .params import (
     VECTOR_FIELDS,
@@ -80,7 +88,7 @@ from .params import (
 from .stability import check_stability
 from .topology import Topology
 
-__all__ = ["Scene", "builtin_scenes", "scene_key"]
+__all__ = ["Scene", "builtin_scenes", "read_scene_file", "scene_key"]
 
 
 @dataclass
@@ -117,6 +125,9 @@ class Scene:
         light_intensity: Intensity of each flame's light at its brightest, >= 0.
         ground: Previews draw an opaque ground plane at Y = 0, lit by the flames' lights, and USD
             exports it with a plain material.
+        shot: Where the flames were placed from (:class:`~silkflame_warp.core.emit.Shot`): the layout stage
+            of ``[emit]``, its clock (time codes per second, start and end) and each flame's prim; None for
+            flames laid out otherwise.
     """
 
     offsets: np.ndarray
@@ -138,6 +149,7 @@ class Scene:
     ground: bool = False
     orient: Any = None
     motion: Any = None
+    shot: Any = None
     _resolved: InitVar[dict | None] = None  # the params already resolved for these flames (broadcast or not)
 
     def __post_init__(self, _resolved: dict | None = None) -> None:
@@ -161,6 +173,9 @@ class Scene:
         self.textures = _resolve_textures(self.textures, self.n_flames, self.seed)
         self.orient = np.zeros((self.n_flames, 3)) if self.orient is None else _check_orient(self.orient, self.n_flames)
         self.motion = _check_motion(self.motion, self.n_flames)
+        if self.shot is not None and not (isinstance(self.shot, Shot) and len(self.shot.prims) == self.n_flames):
+            raise ParamError(f"shot = {self.shot!r}: must be a Shot naming the prim of each of the {self.n_flames} "
+                             "flames, or None")
         # a field given as one value is checked as that value; per-flame arrays wait for validated_params()
         resolved = self.params.resolve(self.n_flames, self.cloth, False) if _resolved is None else _resolved
         self._validated = (self._validation_key(), self._check_params(resolved, self.params), None)
@@ -293,13 +308,17 @@ class Scene:
         keyed = {name: curve[start:stop] if isinstance(curve, tuple) else curve
                  for name, curve in self.params.curves().items()}
         motion = self.motion[start:stop] if isinstance(self.motion, tuple) else self.motion
+        shot = None if self.shot is None else self.shot.slice(start, stop)
         return dataclasses.replace(self, offsets=self.offsets[start:stop], params=FlameParams(**{**part, **keyed}),
                                    textures=self.textures[start:stop], orient=self.orient[start:stop], motion=motion,
-                                   _resolved=part)
+                                   shot=shot, _resolved=part)
 
     @classmethod
     def load(cls, source: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
         """Read a TOML scene file, or a packaged scene by name (see :func:`builtin_scenes`).
+
+        A file with an ``[emit]`` table places its flames from a USD stage: read it with
+        :func:`silkflame_warp.load_scene`, which reads every scene file.
 
         Args:
             source: A path, or the name of a packaged scene.
@@ -309,28 +328,56 @@ class Scene:
                 values and textures are then drawn as the file would draw them.
 
         Raises:
-            ParamError: The file is missing or unreadable, or a value is invalid; the message names
-                the file, the key and what is allowed.
+            ParamError: The file is missing or unreadable, or a value is invalid, or it has ``[emit]``; the
+                message names the file, the key and what is allowed.
         """
-        path = Path(source)
-        if not path.is_file():
-            packaged = resources.files("silkflame_warp.scenes") / f"{source}.toml"
-            if "/" in str(source) or not packaged.is_file():
-                names = ", ".join(builtin_scenes())
-                what = "is a folder, not a file" if path.is_dir() else "not found"
-                raise ParamError(f"scene {str(source)!r} {what}: give a .toml file or one of: {names}")
-            path = Path(str(packaged))
-        data = read_toml(path, "scene file")
-        for key, value in (overrides or {}).items():
-            *tables, name = scene_key(key).split(".")
-            table = data
-            for t in tables:
-                table = table.setdefault(t, {})
-            table[name] = value
+        return cls.from_table(*read_scene_file(source, overrides))
+
+    @classmethod
+    def from_table(cls, data: dict, path: Path, emitters: Callable[[Emit, float], Placement] | None = None) -> Scene:
+        """The scene a scene file's table describes.
+
+        Args:
+            data: The file's table (:func:`read_scene_file`).
+            path: The file: its name starts every message, its stem is the default name, and ``[emit]``'s
+                stage is relative to its folder.
+            emitters: What reads ``[emit]``: a function of the :class:`~silkflame_warp.core.emit.Emit` (its stage
+                relative to ``path``'s folder, its seed given) and the scene's seconds per frame, returning the
+                flames' :class:`~silkflame_warp.core.emit.Placement` (``silkflame_warp.io.layout.read_layout``).
+                None: a file with ``[emit]`` is refused.
+
+        Raises:
+            ParamError: A value is invalid; the message names the file, the key and what is allowed.
+        """
         try:
-            return _scene_from_dict(data, default_name=path.stem)
+            return _scene_from_dict(data, path, emitters)
         except ParamError as e:
             raise ParamError(f"{path.name}: {e}") from None
+
+
+def read_scene_file(source: str | Path, overrides: dict[str, Any] | None = None) -> tuple[dict, Path]:
+    """The table of a TOML scene file, or of a packaged scene by name, with ``overrides`` in it
+    (:meth:`Scene.load`), and the file's path.
+
+    Raises:
+        ParamError: The file is missing or unreadable, not TOML, or an override names no scene field.
+    """
+    path = Path(source)
+    if not path.is_file():
+        packaged = resources.files("silkflame_warp.scenes") / f"{source}.toml"
+        if "/" in str(source) or not packaged.is_file():
+            names = ", ".join(builtin_scenes())
+            what = "is a folder, not a file" if path.is_dir() else "not found"
+            raise ParamError(f"scene {str(source)!r} {what}: give a .toml file or one of: {names}")
+        path = Path(str(packaged))
+    data = read_toml(path, "scene file")
+    for key, value in (overrides or {}).items():
+        *tables, name = scene_key(key).split(".")
+        table = data
+        for t in tables:
+            table = table.setdefault(t, {})
+        table[name] = value
+    return data, path
 
 
 def read_toml(path: Path, what: str) -> dict:
@@ -356,15 +403,15 @@ def builtin_scenes() -> list[str]:
 def scene_key(name: str) -> str:
     """The scene-file key of a field: ``"stiffness"`` -> ``"params.stiffness"``, ``"width"`` -> ``"cloth.width"``.
 
-    Takes a :class:`FlameParams`, :class:`Cloth`, ``[layout]`` or ``[look]`` field by its bare
-    name, a top-level field (``frames``, ``frame_dt``, ``substeps``, ``seed``, ``heat``), or a
-    dotted key already (``"params.stiffness"``).
+    Takes a :class:`FlameParams`, :class:`Cloth`, ``[layout]``, ``[look]`` or ``[emit]`` field by its bare
+    name, a top-level field (``frames``, ``frame_dt``, ``substeps``, ``seed``, ``heat``; ``seed`` is the
+    scene's, ``emit.seed`` the scatter's), or a dotted key already (``"params.stiffness"``).
 
     Raises:
         ParamError: No scene field has that name.
     """
     tables = {"params": set(FlameParams.field_names()), "cloth": {f.name for f in dataclasses.fields(Cloth)},
-              "layout": _LAYOUT_KEYS, "look": _LOOK_KEYS, "": _SCALAR_KEYS}
+              "layout": _LAYOUT_KEYS, "look": _LOOK_KEYS, "": _SCALAR_KEYS, "emit": _EMIT_KEYS}
     table, _, field_name = str(name).rpartition(".")
     if table in tables and field_name in tables[table]:
         return str(name)
@@ -428,9 +475,11 @@ def _check_offsets(value: Any, where: str) -> np.ndarray:
 
 # the scene file's keys, in file order (scene_keys documents them in this order)
 _SCALAR_KEYS = ("frames", "frame_dt", "substeps", "seed", "heat")
-_TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "motion", "params", "look", "colliders")
+_TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "motion", "emit", "params", "look",
+             "colliders")
 _LAYOUT_KEYS = ("flames", "separation", "offsets", "orient")
 _MOTION_KEYS = tuple(f.name for f in dataclasses.fields(Motion))
+_EMIT_KEYS = tuple(f.name for f in dataclasses.fields(Emit))
 _LOOK_KEYS = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground")
 _COLLIDER_KEYS = tuple(f.name for f in dataclasses.fields(Collider))
 
@@ -486,10 +535,35 @@ def _check_keys(table: Any, allowed, where: str) -> dict:
     return table
 
 
-def _scene_from_dict(data: dict, default_name: str) -> Scene:
+def _scene_from_dict(data: dict, path: Path, emitters: Callable[[Emit, float], Placement] | None) -> Scene:
     _check_keys(data, _TOP_KEYS, "")
     cloth_table = _check_keys(data.get("cloth", {}), {f.name for f in dataclasses.fields(Cloth)}, "cloth")
     cloth = Cloth(**cloth_table)
+    seed = check_int("seed", data.get("seed", 0), 0)
+    kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description", "heat") if k in data}
+    own: dict[str, tuple] = {}
+    if "emit" in data:
+        frame_dt = check_real("frame_dt", data.get("frame_dt", _DEFAULTS["frame_dt"]), 0.0, lower_open=True,
+                              unit="seconds")
+        placement = _placement(data, path, seed, frame_dt, emitters)
+        offsets, orient, motion, own = placement.offsets, placement.orient, placement.motion, placement.params
+        kwargs["shot"] = placement.shot
+        if "frames" not in data and placement.shot.seconds > 0.0:  # the shot's length
+            kwargs["frames"] = max(1, math.ceil(placement.shot.seconds / frame_dt - 1e-9))
+    else:
+        offsets, orient, motion = _laid_out(data, cloth, seed)
+    params, resolved = _params(data.get("params", {}), len(offsets), seed, cloth, own)
+    kwargs.update(_check_keys(data.get("look", {}), _LOOK_KEYS, "look"))
+    kwargs["colliders"] = _colliders(data.get("colliders", []))
+    return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", path.stem)),
+                 orient=orient, motion=motion, _resolved=resolved, **kwargs)
+
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Scene)}
+
+
+def _laid_out(data: dict, cloth: Cloth, seed: int) -> tuple[np.ndarray, Any, Motion | None]:
+    """The offsets, orientations and motion of ``[layout]`` and ``[motion]``."""
     layout = _check_keys(data.get("layout", {}), _LAYOUT_KEYS, "layout")
     if "offsets" in layout:
         if "separation" in layout:
@@ -500,8 +574,6 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
                              f"flame{'s' if len(offsets) != 1 else ''}")
     else:
         offsets = grid_offsets(layout.get("flames", 1), layout.get("separation"), cloth)
-
-    seed = check_int("seed", data.get("seed", 0), 0)
     orient = layout.get("orient")
     if isinstance(orient, dict):
         orient = _random_range("layout.orient", orient, (len(offsets), 3), np.random.default_rng([seed, 1000]))
@@ -511,22 +583,60 @@ def _scene_from_dict(data: dict, default_name: str) -> Scene:
             motion = Motion(**_check_keys(data["motion"], _MOTION_KEYS, "motion"))
         except ParamError as e:
             raise ParamError(f"motion.{e}") from None
+    return offsets, orient, motion
+
+
+def _placement(data: dict, path: Path, seed: int, frame_dt: float,
+               emitters: Callable[[Emit, float], Placement] | None) -> Placement:
+    """Where ``[emit]`` places the flames, read by ``emitters``; its stage is relative to the file at ``path``."""
+    for table in ("layout", "motion"):
+        if table in data:
+            raise ParamError(f"{table}: [emit] places the flames (and moves them) from its stage; give [{table}] "
+                             "or [emit], not both")
+    emit = Emit(**{"seed": seed, **_check_keys(data["emit"], _EMIT_KEYS, "emit")})
+    if emitters is None:
+        raise ParamError("emit: [emit] places the flames from a USD stage, which silkflame_warp.load_scene reads "
+                         "(as silkflame run does); Scene.load reads scene files without [emit]")
+    return emitters(dataclasses.replace(emit, stage=path.parent / emit.stage), frame_dt)
+
+
+def _params(table: Any, n_flames: int, seed: int, cloth: Cloth,
+            own: dict[str, tuple]) -> tuple[FlameParams, dict[str, np.ndarray]]:
+    """``[params]`` as FlameParams, with flames' own values (``own``) over the file's, and the values resolved as
+    ``resolve(..., broadcast=False)`` gives them."""
     names = FlameParams.field_names()
-    table = _check_keys(data.get("params", {}), set(names), "params")
+    table = _check_keys(table, set(names), "params")
     values = {
-        key: _per_flame_value(key, value, len(offsets), np.random.default_rng([seed, names.index(key)]))
+        key: _per_flame_value(key, value, n_flames, np.random.default_rng([seed, names.index(key)]))
         for key, value in table.items()
     }
-    params = FlameParams(**values)
     try:
-        resolved = params.resolve(len(offsets), cloth, False)  # the scene checks the rest, without resolving again
+        for name, per_flame in own.items():
+            values[name] = _overridden(name, values, per_flame, n_flames, cloth)
+        params = FlameParams(**values)
+        resolved = params.resolve(n_flames, cloth, False)  # the scene checks the rest, without resolving again
     except ParamError as e:
         raise ParamError(f"params.{e}") from None
-    kwargs = {k: data[k] for k in ("frames", "frame_dt", "substeps", "description", "heat") if k in data}
-    kwargs.update(_check_keys(data.get("look", {}), _LOOK_KEYS, "look"))
-    kwargs["colliders"] = _colliders(data.get("colliders", []))
-    return Scene(offsets=offsets, params=params, cloth=cloth, seed=seed, name=str(data.get("name", default_name)),
-                 orient=orient, motion=motion, _resolved=resolved, **kwargs)
+    return params, resolved
+
+
+def _overridden(name: str, values: dict[str, Any], own: tuple, n_flames: int, cloth: Cloth) -> Any:
+    """Field ``name`` per flame: each flame's own value (``own[i]``: a value or a Curve) where it has one, else the
+    file's (``values[name]``, or the field's default): an array, or a list of curves where any is keyed."""
+    base = FlameParams(**{name: values[name]}) if name in values else FlameParams()
+    keyed = base.curves().get(name)
+    if keyed is None and not any(isinstance(value, Curve) for value in own):
+        out = base.resolve(n_flames, cloth)[name].copy()
+        for i, value in enumerate(own):
+            if value is not None:
+                out[i] = value
+        return out
+    if keyed is None:
+        keyed = tuple(Curve([0.0], [value]) for value in base.resolve(n_flames, cloth)[name])
+    elif isinstance(keyed, Curve):
+        keyed = (keyed,) * n_flames
+    return [keyed[i] if value is None else value if isinstance(value, Curve) else Curve([0.0], [value])
+            for i, value in enumerate(own)]
 
 
 def _colliders(tables: Any) -> list[Collider]:

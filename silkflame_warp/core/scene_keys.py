@@ -2,8 +2,9 @@
 
 The descriptions are the ``Attributes:`` sections of the dataclasses the keys fill in
 (:class:`~silkflame_warp.Scene`, :class:`~silkflame_warp.Cloth`, :class:`~silkflame_warp.FlameParams`,
-:class:`~silkflame_warp.Motion`, :class:`~silkflame_warp.Collider`), and the defaults are those classes'
-defaults, so this reference cannot drift from what :meth:`Scene.load <silkflame_warp.Scene.load>` accepts.
+:class:`~silkflame_warp.Motion`, :class:`~silkflame_warp.core.emit.Emit`, :class:`~silkflame_warp.Collider`),
+and the defaults are those classes' defaults, so this reference cannot drift from what
+:meth:`Scene.load <silkflame_warp.Scene.load>` and :func:`silkflame_warp.load_scene` accept.
 ``silkflame scenes --keys`` prints it; the documentation's scene-file page is generated from
 :func:`scene_file_markdown`.
 """
@@ -15,6 +16,7 @@ import inspect
 import re
 from dataclasses import dataclass
 
+from .emit import Emit
 from .params import Cloth, Collider, FlameParams, Motion
 from .scene import _LAYOUT_KEYS, _LOOK_KEYS, _TOP_KEYS, Scene
 
@@ -27,6 +29,10 @@ SECTIONS = {
               "which way they face.",
     "motion": "How every flame's base moves over time, on top of its offset and orientation "
               "(`silkflame_warp.Motion`): keys of a translation and of a rotation about the base's centre.",
+    "emit": "The flames placed from a USD layout stage instead of `[layout]` and `[motion]` (not with them): one "
+            "at each prim `prims` matches, and `count` scattered over the mesh `surface`, moving with the stage's "
+            "animation when `follow` is on. Attributes `silkflame:params:<field>` on a prim override its flames' "
+            "`[params]`. Read by `silkflame_warp.load_scene` and `silkflame run` (see the page From a layout).",
     "params": "The dynamics (`silkflame_warp.FlameParams`). Each value is a scalar (a 3-list for `wind` and `air`) "
               "for every flame, a list with one value per flame, `{ min = ..., max = ... }`: uniform random per "
               "flame, drawn reproducibly from `seed`, or keyed over time: `{ keys = [[t0, v0], [t1, v1], ...], "
@@ -57,8 +63,8 @@ class SceneKey:
     """One scene-file key.
 
     Attributes:
-        section: Its table: ``""`` (top level), ``"cloth"``, ``"layout"``, ``"params"``, ``"look"`` or
-            ``"colliders"``.
+        section: Its table: ``""`` (top level), ``"cloth"``, ``"layout"``, ``"motion"``, ``"emit"``,
+            ``"params"``, ``"look"`` or ``"colliders"``.
         name: The key.
         default: Its default, as TOML text or in words.
         doc: What it means, with units and allowed values.
@@ -80,6 +86,8 @@ def scene_file_keys() -> list[SceneKey]:
     keys += _fields("cloth", Cloth)
     keys += [SceneKey("layout", n, *_LAYOUT[n]) for n in _LAYOUT_KEYS]
     keys += _fields("motion", Motion)
+    keys += [dataclasses.replace(k, default="the scene's seed") if k.name == "seed" else k
+             for k in _fields("emit", Emit)]
     keys += _fields("params", FlameParams)
     keys += [SceneKey("look", n, "random from seed" if n == "textures" else _toml(scene_defaults[n]), scene_docs[n])
              for n in _LOOK_KEYS]
@@ -158,7 +166,7 @@ def _toml(value) -> str:
     return repr(value)
 
 
-_IN_WORDS = {"the file's name", "random from seed", "(cloth width + 2) x spacing", "none"}
+_IN_WORDS = {"the file's name", "random from seed", "(cloth width + 2) x spacing", "none", "the scene's seed"}
 
 
 def _markdown(text: str) -> str:
