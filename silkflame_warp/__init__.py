@@ -21,6 +21,7 @@ _LAZY = {
     "ParamError": "core.params",
     "Scene": "core.scene",
     "builtin_scenes": "core.scene",
+    "load_scene": "io.layout",
     "Topology": "core.topology",
     "Look": "core.look",
     "NumpySimulator": "sim.oracle",
@@ -89,6 +90,7 @@ __all__ = [
     "bake_flipbook",
     "builtin_scenes",
     "farm",
+    "load_scene",
     "read_flipbook",
     "resolve_device",
 ]

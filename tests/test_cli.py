@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from silkflame_warp import Scene, Simulator, builtin_scenes
+from silkflame_warp import Scene, Simulator, builtin_scenes, load_scene
 
 
 def test_help_lists_commands(silkflame, tmp_path):
@@ -106,7 +106,7 @@ def test_run_scene_file_without_output(silkflame, tmp_path):
         (["run", "torch", "--out", ""], "--out '': must be a file name ending in one of: .usda, .usdc"),
         (["render", "torch", "-o", ""], "-o '': must be a file name ending in one of: .png, .gif, .mp4"),
         (["render", "torch", "-o", "x.png", "--frames", "0"], "--frames 0: must be an integer >= 1"),
-        (["scenes", "nowhere"], "scene 'nowhere' is not packaged; packaged scenes: grid144, hearth, torch"),
+        (["scenes", "nowhere"], f"scene 'nowhere' is not packaged; packaged scenes: {', '.join(builtin_scenes())}"),
         (["run", "torch", "--frames", "ten"], "argument --frames: invalid int value: 'ten' (see silkflame run --help)"),
         (["run", "torch", "--variant", "fast"], "argument --variant: invalid choice: 'fast'"),
         (["render"], "the following arguments are required: scene, -o/--out (see silkflame render --help)"),
@@ -157,7 +157,7 @@ def test_scenes_lists_every_packaged_scene_with_its_description(silkflame, tmp_p
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     for name in builtin_scenes():
-        scene = Scene.load(name)
+        scene = load_scene(name)  # a packaged scene may place its flames from a stage ([emit])
         assert scene.description
         assert any(line.split()[0] == name and line.endswith(scene.description) for line in lines), name
     printed = silkflame(tmp_path, "scenes", "hearth")

@@ -91,7 +91,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from ..core.params import ParamError
-    from ..core.scene import Scene
+    from ..io.layout import load_scene
     from ..pipeline.export import USD_SUFFIXES, check_output, simulate
     from ..sim.simulator import Simulator
 
@@ -115,7 +115,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
                              "for an animation use: silkflame render SCENE -o FILE.gif")
         width, height = _parse_size(args.size or DEFAULT_SIZE)
         check_image_path(args.preview, 1, (width, height), what="--preview")
-    scene = Scene.load(args.scene)
+    scene = load_scene(args.scene, emit_from=args.emit_from)
     frames = scene.frames if args.frames is None else args.frames
     sim = Simulator(scene, device=args.device, variant=args.variant)
     flames = _count(scene.n_flames, "flame")
@@ -154,8 +154,8 @@ def _parse_size(text: str) -> tuple[int, int]:
 
 def _cmd_render(args: argparse.Namespace) -> None:
     from ..core.params import ParamError, check_real
-    from ..core.scene import Scene
     from ..io.images import check_image_path, gif_frame_rate, write_images
+    from ..io.layout import load_scene
     from ..pipeline.export import simulate
     from ..pipeline.sim_render import SimulatorRenderer
     from ..render.camera import Camera
@@ -181,7 +181,7 @@ def _cmd_render(args: argparse.Namespace) -> None:
         camera = Camera.parse(args.camera) if args.camera else None
     except ParamError as e:
         raise ParamError(f"--camera: {e}") from None
-    scene = Scene.load(args.scene)
+    scene = load_scene(args.scene)
     frames = scene.frames if args.frames is None else args.frames
     every = args.every if args.every is not None else max(1, round(1.0 / (30.0 * scene.frame_dt)))
     real_time = 1.0 / (scene.frame_dt * every)
@@ -216,7 +216,8 @@ def _cmd_scenes(args: argparse.Namespace) -> None:
     from importlib import resources
 
     from ..core.params import ParamError
-    from ..core.scene import Scene, builtin_scenes
+    from ..core.scene import builtin_scenes
+    from ..io.layout import load_scene
 
     if args.keys:
         from ..core.scene_keys import scene_file_text
@@ -230,7 +231,7 @@ def _cmd_scenes(args: argparse.Namespace) -> None:
             raise ParamError(f"scene {args.name!r} is not packaged; packaged scenes: {', '.join(builtin_scenes())}")
         print((resources.files("silkflame_warp.scenes") / f"{args.name}.toml").read_text(encoding="utf-8"), end="")
         return
-    scenes = [Scene.load(name) for name in builtin_scenes()]
+    scenes = [load_scene(name) for name in builtin_scenes()]
     width = max(len(s.name) for s in scenes)
     for s in scenes:
         flames = _count(s.n_flames, "flame")
@@ -240,6 +241,7 @@ def _cmd_scenes(args: argparse.Namespace) -> None:
 
 
 def _cmd_flipbook(args: argparse.Namespace) -> None:
+    from ..io.layout import load_scene
     from ..pipeline.flipbook.bake import bake
     from ..pipeline.flipbook.options import check_options
 
@@ -251,7 +253,7 @@ def _cmd_flipbook(args: argparse.Namespace) -> None:
         premultiplied=args.premultiplied, bits=args.bits, fps=args.fps, start=args.start, duration=args.duration,
         warmup=args.warmup, search=args.search, crossfade=args.crossfade, motion_y=args.motion_y,
         preview=args.preview, device=args.device, progress=ProgressBar("flipbook", sys.stderr))
-    book = bake(options, args.scene)
+    book = bake(options, load_scene(args.scene))
     info = book.info
     (w, h), (sw, sh) = info["cell"], info["sheet_size"]
     variants = f", {info['variants']} variants" if info["variants"] > 1 else ""
@@ -281,12 +283,12 @@ def _cmd_view(args: argparse.Namespace) -> None:
     import logging
 
     from ..core.params import ParamError, check_int
-    from ..core.scene import Scene
+    from ..io.layout import load_scene
     from .viewer import Viewer
 
     check_int("--port", args.port, 0, 65535)
     logging.getLogger("websockets").setLevel(logging.CRITICAL)  # not every opened or dropped connection
-    scene = Scene.load(args.scene)
+    scene = load_scene(args.scene)
     try:
         viewer = Viewer(scene, device=args.device, host=args.host, port=args.port)
     except ImportError as e:
@@ -323,9 +325,9 @@ def _cmd_farm(args: argparse.Namespace) -> None:
         bar(sum(i.frames_done for i in items), sum(i.frames for i in items))
 
     if args.farm_command == "run":
-        from ..core.scene import Scene
+        from ..io.layout import load_scene
 
-        scene = Scene.load(args.scene)
+        scene = load_scene(args.scene)
         bar.label = f"{scene.name}: {scene.n_flames} flames"
         report = farm.run(scene, args.out, shards=args.shards, frames=args.frames, clip_frames=args.clip_frames,
                           velocities=args.velocities, progress=progress, **options)
@@ -458,6 +460,9 @@ def _add_run(commands, parents: list) -> None:
     run.add_argument("--velocities", action="store_true",
                      help="also write point velocities: for motion blur in USD, a 'velocities' array in .npz "
                           "(about doubles the file)")
+    run.add_argument("--emit-from", metavar="STAGE",
+                     help="place the flames from this USD stage instead of the scene's [layout] and [motion]: as "
+                          "the scene's [emit] table says, or at the prims marked silkflame:emit = true")
     run.add_argument("--preview", metavar="FILE.png", help="also draw the last frame to this PNG")
     run.add_argument("--size", metavar="WxH", help=f"preview size in pixels (default {DEFAULT_SIZE})")
     _add_verbose(run)

@@ -53,6 +53,7 @@ from typing import Any
 
 from ...core.params import ParamError, check_int
 from ...core.scene import Scene
+from ...io.layout import load_scene
 from ...io.npz import write_npz_index
 from ...io.publish import atomic_path, check_writable, remove_path
 from .cluster import CONNECT_TIMEOUT, FarmError, Options, Session, session
@@ -235,7 +236,7 @@ def run(
 def _checked(scene: Scene | str | os.PathLike, out: str | os.PathLike, frames: int | None) -> tuple[Scene, Path, int]:
     """The scene (loaded), the output path (a format that can be farmed) and the frames, checked."""
     if not isinstance(scene, Scene):
-        scene = Scene.load(scene)
+        scene = load_scene(scene)
     out = Path(out)
     suffix = out.suffix.lower()
     if suffix not in FARM_SUFFIXES:

@@ -64,6 +64,7 @@ import numpy as np
 
 from ...core.params import ParamError, check_int
 from ...core.scene import Scene, read_toml, scene_key
+from ...io.layout import load_scene
 from ...io.publish import atomic_path, check_writable, remove_path
 from ...sim.simulator import SimulationError
 from .cluster import CONNECT_TIMEOUT, FarmError, Options, Session, session
@@ -235,7 +236,7 @@ def plan_sweep(base_scene: str | os.PathLike, axes: dict[str, list] | None = Non
         settings = [*combo, *((key, target, value) for key, (target, value) in drawn.items())]
         parameters = {key: _plain(value) for key, _, value in settings}
         try:
-            scene = Scene.load(base_scene, overrides={target: value for _, target, value in [*fixed, *settings]})
+            scene = load_scene(base_scene, overrides={target: value for _, target, value in [*fixed, *settings]})
         except ParamError as e:
             if "not found" in str(e) or "TOML" in str(e):
                 raise ParamError(f"scene: {e}") from None
