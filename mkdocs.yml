@@ -22,6 +22,7 @@ nav:
   - Scene files: scene-files.md
   - Command line: cli.md
   - Output in a DCC: dcc.md
+  - From a layout: layout.md
   - Opening the USD: usd.md
   - Interactive viewer: viewer.md
   - Step variants: step-variants.md

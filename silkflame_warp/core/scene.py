@@ -174,8 +174,9 @@ class Scene:
         self.orient = np.zeros((self.n_flames, 3)) if self.orient is None else _check_orient(self.orient, self.n_flames)
         self.motion = _check_motion(self.motion, self.n_flames)
         if self.shot is not None and not (isinstance(self.shot, Shot) and len(self.shot.prims) == self.n_flames):
-            raise ParamError(f"shot = {self.shot!r}: must be a Shot naming the prim of each of the {self.n_flames} "
-                             "flames, or None")
+            what = f"names {len(self.shot.prims)} prims" if isinstance(self.shot, Shot) else f"= {self.shot!r}"
+            raise ParamError(f"shot {what}: must be a Shot naming the prim of each of the {self.n_flames} flames, "
+                             "or None (flames laid out anew come from no stage)")
         # a field given as one value is checked as that value; per-flame arrays wait for validated_params()
         resolved = self.params.resolve(self.n_flames, self.cloth, False) if _resolved is None else _resolved
         self._validated = (self._validation_key(), self._check_params(resolved, self.params), None)

@@ -37,11 +37,16 @@ from typing import Any
 import numpy as np
 
 from ..core.emit import EMIT_ATTRIBUTE, PARAMS_NAMESPACE, Emit, Placement, Shot
+from ..core.memory import check_host_memory
 from ..core.params import VECTOR_FIELDS, Cloth, Curve, FlameParams, Motion, ParamError
 from ..core.scene import Scene, read_scene_file
 from ..core.transforms import quat_conjugate, quat_euler_xyz, quat_multiply, slerp
 
-__all__ = ["load_scene", "read_layout"]
+__all__ = ["KEY_BYTES", "load_scene", "read_layout"]
+
+KEY_BYTES = 256
+"""Host memory a moving flame's motion takes per frame it is keyed at, bytes: the keys of its translation and
+rotation (times and values, float64) with the temporaries that make them."""
 
 
 def load_scene(source: str | os.PathLike, overrides: dict[str, Any] | None = None, *,
@@ -95,15 +100,14 @@ def read_layout(emit: Emit, frame_dt: float) -> Placement:
     varying = [len(s) > 1 and emit.follow for s in samples]
     codes = _codes(start, end, samples) if any(varying) else np.array([start])
     translation, rotation = _prim_poses(prims, varying[:len(prims)], codes)
-    emitters = [p.GetPath().pathString for p in prims]
+    owners = list(prims)  # the prim of each flame
     if mesh is not None:
         on_mesh = _surface_poses(mesh, emit, codes if varying[-1] else codes[:1], where)
         translation, rotation = (np.concatenate([a, np.broadcast_to(b, (len(codes), *b.shape[1:]))], axis=1)
                                  for a, b in zip((translation, rotation), on_mesh))
-        emitters += [mesh.GetPath().pathString] * emit.count
-    shot = Shot(where, tcps, start, end, tuple(emitters))
+        owners += [mesh.GetPrim()] * emit.count
+    shot = Shot(where, tcps, start, end, tuple(p.GetPath().pathString for p in owners))
     offsets, orient, motion = _keyed(codes, translation, rotation, shot, frame_dt)
-    owners = [*prims, *([mesh.GetPrim()] * (emit.count if mesh is not None else 0))]
     return Placement(offsets, orient, motion, _own_params(owners, shot, emit.follow, where), shot)
 
 
@@ -145,9 +149,8 @@ def _matched(stage, emit: Emit, where: str) -> list:
         found.update((path, p) for path, p in matches.items() if path not in found)
     for path, prim in found.items():
         if not prim.IsA(UsdGeom.Xformable):
-            what = f"a {prim.GetTypeName()}" if prim.GetTypeName() else "a prim of no type"
-            raise ParamError(f"emit.prims: {path} of {where} is {what}, not Xformable: it has no transform to "
-                             "place a flame at")
+            raise ParamError(f"emit.prims: {path} of {where} is {_kind(prim)}, not Xformable: it has no transform "
+                             "to place a flame at")
     return list(found.values())
 
 
@@ -186,9 +189,13 @@ def _mesh(stage, path: str, where: str):
     if not prim or not prim.IsActive():
         raise ParamError(f"emit.surface: no prim {path} in {where}")
     if not prim.IsA(UsdGeom.Mesh):
-        what = f"a {prim.GetTypeName()}" if prim.GetTypeName() else "a prim of no type"
-        raise ParamError(f"emit.surface: {path} of {where} is {what}, not a Mesh")
+        raise ParamError(f"emit.surface: {path} of {where} is {_kind(prim)}, not a Mesh")
     return UsdGeom.Mesh(prim)
+
+
+def _kind(prim) -> str:
+    """What a prim is, for a message: ``a Scope``, ``a prim of no type``."""
+    return f"a {prim.GetTypeName()}" if prim.GetTypeName() else "a prim of no type"
 
 
 def _chain_samples(prim, memo: dict[str, tuple[float, ...]]) -> tuple[float, ...]:
@@ -356,6 +363,8 @@ def _keyed(codes: np.ndarray, translation: np.ndarray, rotation: np.ndarray, sho
     if not moving.any():
         return offsets, orient, None
     n_keys = math.ceil((codes[-1] - shot.start) / shot.time_codes_per_second / frame_dt - 1e-9) + 1
+    check_host_memory(n_keys * int(moving.sum()) * KEY_BYTES,
+                      f"emit.follow: the motions of {int(moving.sum()):,} flames keyed at {n_keys:,} frames")
     t = np.arange(n_keys) * frame_dt
     code = np.minimum(shot.time_code(t), codes[-1])
     i = np.clip(np.searchsorted(codes, code, side="right") - 1, 0, len(codes) - 2)
