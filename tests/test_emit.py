@@ -395,9 +395,9 @@ def test_the_packaged_shot_runs_by_name_and_ships_its_stage():
     assert scene.shot.prims[:3] == ("/World/Carrier/Hand/Torch", "/World/Braziers/Left", "/World/Braziers/Right")
     packaged = Path(str(resources.files("silkflame_warp.scenes")))
     assert Path(scene.shot.stage).resolve() == (packaged / "layout" / "shot.usda").resolve()
-    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
-    patterns = project["tool"]["setuptools"]["package-data"]["silkflame_warp.scenes"]
-    assert any(fnmatch("layout/shot.usda", p) for p in patterns)
+    setuptools = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["tool"]["setuptools"]
+    assert "silkflame_warp.scenes.layout" in setuptools["packages"]
+    assert any(fnmatch("shot.usda", p) for p in setuptools["package-data"]["silkflame_warp.scenes.layout"])
     sim = sf.Simulator(scene, device="cpu")
     sim.step(10)
     assert np.isfinite(sim.positions()).all()
