@@ -116,7 +116,8 @@ def _open(path: Path):
     from pxr import Usd
 
     if not path.is_file():
-        raise ParamError(f"emit.stage: no such file {path}" + (" (a folder)" if path.is_dir() else ""))
+        raise ParamError(f"emit.stage: {path} is a folder, not a USD stage file" if path.is_dir()
+                         else f"emit.stage: no such file {path}")
     try:
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Exception as e:  # pxr raises Tf.ErrorException, whose text can run over lines
