@@ -81,14 +81,16 @@ def _check(topology: Topology, params: dict[str, np.ndarray], sim_dt: float, sub
     bad = np.flatnonzero(sim_dt >= limit)
     if bad.size:
         i = int(bad[0])
-        at = {name: np.broadcast_to(params[name], limit.shape)[i] for name in ("stiffness", "damping", "mass")}
+        at = {name: np.broadcast_to(params.get(name, 0.0), limit.shape)[i]
+              for name in ("stiffness", "damping", "drag", "mass")}
         ratio = sim_dt * substeps / limit[i] if limit[i] > 0.0 else math.inf
         fix = (f"use substeps >= {math.floor(ratio) + 1} or a smaller frame_dt" if ratio < 2**53 else
-               "no practical number of substeps reaches that: lower frame_dt, the stiffness or the damping, "
-               "or raise the mass")
+               "no practical number of substeps reaches that: lower frame_dt, the stiffness, the damping or the "
+               "drag, or raise the mass")
+        drag = f", drag={at['drag']:g}" if at["drag"] else ""  # a damper to the air: named where it acts
         raise ParamError(
             f"time step {sim_dt:g} s (frame_dt / substeps) is unstable for flame {i}{when} "
             f"(stiffness={at['stiffness']:g}, "
-            f"damping={at['damping']:g}, mass={at['mass']:g}): explicit integration needs a "
+            f"damping={at['damping']:g}{drag}, mass={at['mass']:g}): explicit integration needs a "
             f"step below {limit[i]:.4g} s; {fix}"
         )
