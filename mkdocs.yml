@@ -23,6 +23,7 @@ nav:
   - Directing the fire: directing.md
   - Command line: cli.md
   - Output in a DCC: dcc.md
+  - From a layout: layout.md
   - Opening the USD: usd.md
   - Interactive viewer: viewer.md
   - Step variants: step-variants.md

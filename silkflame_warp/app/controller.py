@@ -174,7 +174,7 @@ class ViewerController:
             # everything else of the scene (time step, look, heat, colliders, orientations, motion) carries over
             return self._rebuild(lambda: dataclasses.replace(
                 old, offsets=grid_offsets(n, _separation(old.offsets), old.cloth), params=params, textures=None,
-                orient=_per_flame(old.orient, n), motion=_per_flame(old.motion, n)), reframe=True)
+                orient=_per_flame(old.orient, n), motion=_per_flame(old.motion, n), shot=None), reframe=True)
 
     def set_seed(self, seed: int) -> bool:
         """Rebuild with another seed (each flame's texture), keeping the parameters in effect."""
