@@ -1,19 +1,19 @@
 """What directing the fire costs: the seed workload still, against the same flames carried and turned along
-keyed paths, under a keyed wind, with air drag, on one device in one run.
+keyed paths ("moving"), and also under a keyed wind with air drag ("directed"), on one device in one run.
 
 For each flame count and variant (default: ``auto``'s choice, the tiled variant on CUDA and the fused one on
-the CPU) the two scenes are built side by side and timed in alternation, run by run, so that both see the
+the CPU) the three scenes are built side by side and timed in alternation, run by run, so that all see the
 same clocks and heat:
 
 * ``step(1)``: frames/s of one frame a call;
 * ``step(N)``: frames/s of ``--many`` frames a call;
 * at the smallest flame count, also the calls/s of ``step(1)``, which is what the per-call cost is.
 
-The directed scene gives every flame the same keyed motion (a smooth path of 9 keys and a rotation of 5),
-a smooth wind curve of 5 keys and ``drag = 1``: every step of every flame evaluates three curves and the
-moving-base rule (:mod:`silkflame_warp.kernels.direct`). Each figure is the median of ``--runs`` timed runs
-of about ``--seconds`` each after warm-up (compile, graph capture), with a device synchronise before every
-clock read; the ratio is directed over still, within the run.
+The moving scene gives every flame the same keyed motion (a smooth path of 9 keys and a rotation of 5):
+every step of every flame evaluates two curves and the moving-base rule (:mod:`silkflame_warp.kernels.direct`).
+The directed scene adds a smooth wind curve of 5 keys and ``drag = 1`` (three curves, and the drag on every
+point). Each figure is the median of ``--runs`` timed runs of about ``--seconds`` each after warm-up (compile,
+graph capture), with a device synchronise before every clock read; the ratios are over still, within the run.
 
     python -m bench.direct --device cuda:0 [--flames 144 1048576] [--runs 5] [--out bench_out]
 """
@@ -37,23 +37,30 @@ from .runner import check_counts, device_name, device_or_exit, out_dir_or_exit, 
 PROG = "python -m bench.direct"
 
 
-def directed(scene: sf.Scene) -> sf.Scene:
-    """``scene`` with every flame carried and turned, a keyed wind and air drag."""
+def moving(scene: sf.Scene) -> sf.Scene:
+    """``scene`` with every flame carried and turned."""
     t = np.linspace(0.0, 8.0, 9)
     path = np.column_stack([t, 3.0 * np.sin(t), 0.5 * np.sin(2.0 * t), 2.0 * np.cos(t) - 2.0])
     rotate = [[0.0, 0, 0, 0], [2.0, 10, 30, 0], [4.0, 0, 60, 10], [6.0, -10, 30, 0], [8.0, 0, 0, 0]]
+    return dataclasses.replace(scene, motion=sf.Motion(path=path, rotate=rotate, interp="smooth"))
+
+
+def directed(scene: sf.Scene) -> sf.Scene:
+    """``scene`` with every flame carried and turned, a keyed wind and air drag."""
     wind = sf.Curve([0.0, 1.0, 2.0, 4.0, 6.0], [[0, 0, 0], [0, 0, -6.0], [2.0, 0, -10.0], [0, 0, -4.0], [0, 0, 0]],
                     "smooth")
-    params = dataclasses.replace(scene.params, wind=wind, wind_on=1.0, wind_off=0.0, drag=1.0)
-    return dataclasses.replace(scene, params=params, motion=sf.Motion(path=path, rotate=rotate, interp="smooth"))
+    return dataclasses.replace(moving(scene), params=dataclasses.replace(scene.params, wind=wind, wind_on=1.0,
+                                                                         wind_off=0.0, drag=1.0))
+
+
+SCENES = {"still": lambda scene: scene, "moving": moving, "directed": directed}
 
 
 def measure(n_flames: int, variant: str, many: int, device, seconds: float, runs: int) -> list[dict]:
-    """Frames/s (and calls/s) of the still and directed seed workload, timed in alternation."""
+    """Frames/s (and calls/s) of the still, moving and directed seed workload, timed in alternation."""
     still = seed_scene(n_flames)
-    sims = {"still": sf.Simulator(still, device=device, variant=variant),
-            "directed": sf.Simulator(directed(still), device=device, variant=variant)}
-    assert sims["directed"].control.directed and not sims["still"].control.directed
+    sims = {name: sf.Simulator(make(still), device=device, variant=variant) for name, make in SCENES.items()}
+    assert [sim.control.direction for sim in sims.values()] == [0, 1, 2]
     rows = []
     for frames in (1, many):
         per_run = {}
@@ -84,13 +91,15 @@ def measure(n_flames: int, variant: str, many: int, device, seconds: float, runs
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| flames | variant | frames a call | still frames/s | directed frames/s | directed / still |",
-           "|---:|---|---:|---:|---:|---:|"]
+    out = ["| flames | variant | frames a call | still frames/s | moving frames/s | directed frames/s | "
+           "moving / still | directed / still |", "|---:|---|---:|---:|---:|---:|---:|---:|"]
     for r in (r for r in rows if r["scene"] == "still"):
-        d = next(x for x in rows if x["scene"] == "directed" and x["flames"] == r["flames"]
-                 and x["frames_per_call"] == r["frames_per_call"] and x["variant"] == r["variant"])
-        out.append(f"| {r['flames']:,} | {r['variant']} | {r['frames_per_call']} | {r['frames_per_s']:,.1f} | "
-                   f"{d['frames_per_s']:,.1f} | {d['frames_per_s'] / r['frames_per_s']:.3f} |")
+        m, d = (next(x for x in rows if x["scene"] == name and x["flames"] == r["flames"]
+                     and x["frames_per_call"] == r["frames_per_call"]) for name in ("moving", "directed"))
+        still = r["frames_per_s"]
+        out.append(f"| {r['flames']:,} | {r['variant']} | {r['frames_per_call']} | {still:,.1f} | "
+                   f"{m['frames_per_s']:,.1f} | {d['frames_per_s']:,.1f} | {m['frames_per_s'] / still:.3f} | "
+                   f"{d['frames_per_s'] / still:.3f} |")
     return "\n".join(out)
 
 

@@ -47,10 +47,12 @@ from .stepper import RecordedStepper, covers_plain_model_only
 
 @functools.cache
 def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ...],
-                directed: bool = False) -> wp.Kernel:
+                direction: int = 0) -> wp.Kernel:
     """The fused step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
-    ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`); compiled once per grid, and
-    once more ``directed``: with moving bases, curves and drag (:mod:`.direct`), read at every step."""
+    ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`); compiled once per grid and
+    ``direction`` (0 plain; 1 with moving bases and curves, read at every step: :mod:`.direct`; 2 with
+    air drag too).
+    """
     n_points = width * height
     n_offsets = len(offsets)
     offsets_m = offsets_matrix(offsets)
@@ -97,13 +99,13 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         gain = h * props.inv_mass
         base, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
         decay, drift = float(1.0), wp.vec3(0.0)
-        if wp.static(directed):  # where the last call left the base
+        if wp.static(direction > 0):  # where the last call left the base
             base = wp.vec3d(base_out[flame])
         for p in range(n_points):
             ff[p] = wp.vec3(0.0)
         for i in range(n_steps):
             step = start + wp.int64(i)
-            if wp.static(directed):
+            if wp.static(direction > 0):
                 props, end, turn = directed_step(constants, curves_in, flame, step, dt)
                 gain = h * props.inv_mass
                 decay, drift = air_drag(props.drag, props.air, gain)
@@ -127,9 +129,11 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                             force = force + pull
                             ff[b] = ff[b] - pull
                     ff[p] = wp.vec3(0.0)  # for the next step
-                    if wp.static(directed):
+                    if wp.static(direction == 2):  # air drag
+                        vel = vel * decay + drift
+                    if wp.static(direction > 0):
                         pos, vel = step_moving_point(point_free[p] != 0.0, pos, vel, force, props.buoyancy, windy,
-                                                     props.push, decay, drift, gain, h, shift, rest_points[p],
+                                                     props.push, gain, h, shift, rest_points[p],
                                                      turn, True, state_out.first_nonfinite, state_out.failed, flame,
                                                      step)
                     else:
@@ -138,7 +142,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
                                               flame, step)
                     vf[p] = vel
                     xf[p] = pos
-        if wp.static(directed):
+        if wp.static(direction > 0):
             base_out[flame] = base
 
     return step_flames
@@ -168,8 +172,8 @@ class FusedStepper(RecordedStepper):
         return covers_plain_model_only(cls.name, scene)
 
     @classmethod
-    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
-        return step_flames(*topology.grid, directed)
+    def step_kernel(cls, topology, direction: int = 0) -> wp.Kernel:
+        return step_flames(*topology.grid, direction)
 
     @classmethod
     def speed_rank(cls, device) -> int:
@@ -180,7 +184,7 @@ class FusedStepper(RecordedStepper):
         n = model.n_flames
         workers = 1 if model.device.is_cuda else max(1, min(n, workers or os.cpu_count() or 1))
         bounds = [n * i // workers for i in range(workers + 1)]
-        kernel = self.step_kernel(model.topology, control.directed)
+        kernel = self.step_kernel(model.topology, control.direction)
         self._use([
             wp.launch(kernel, dim=hi - lo,
                       inputs=[0, model.point_free, model.rest_points, model.offsets_device[lo:hi], wp.float64(dt),

@@ -149,16 +149,15 @@ def air_drag(drag: float, air: wp.vec3, gain: float):
 
 @wp.func
 def step_moving_point(free: bool, pos: wp.vec3, vel: wp.vec3, force: wp.vec3, lift: float, windy: bool,
-                      push: wp.vec3, decay: float, drift: wp.vec3, gain: float, h: float, shift: wp.vec3,
-                      rest: wp.vec3, turn: wp.quat, check: bool, first_nonfinite: wp.array(dtype=wp.int64),
-                      failed: wp.array(dtype=wp.int32), flame: int, step: wp.int64):
-    """:func:`step_point` on a moving base, with air drag: a pinned point takes :func:`pinned_point`; a free
-    one feels the drag (its velocity taken to ``v decay + drift`` first: :func:`air_drag`) beside its other
-    forces, and moves by its velocity less the base's move ``shift`` (its position is relative to the base).
-    Returns the new ``(position, velocity)``."""
+                      push: wp.vec3, gain: float, h: float, shift: wp.vec3, rest: wp.vec3, turn: wp.quat, check: bool,
+                      first_nonfinite: wp.array(dtype=wp.int64), failed: wp.array(dtype=wp.int32), flame: int,
+                      step: wp.int64):
+    """:func:`step_point` on a moving base: a pinned point takes :func:`pinned_point`; a free one moves by its
+    velocity less the base's move ``shift`` (its position is relative to the base). Air drag is the
+    caller's, on ``vel`` before (:func:`air_drag`). Returns the new ``(position, velocity)``."""
     if not free:
         return pinned_point(rest, turn, pos, shift, h)
-    pos, vel = advance_point(pos, vel * decay + drift, force, lift, windy, push, gain, h)
+    pos, vel = advance_point(pos, vel, force, lift, windy, push, gain, h)
     pos = pos - shift
     if check and not wp.isfinite(pos):
         wp.atomic_min(first_nonfinite, flame, step)
@@ -213,8 +212,8 @@ def integrate_points(
     if directed != 0:
         gain = h * me.inv_mass
         decay, drift = air_drag(me.drag, me.air, gain)
-        pos, vel = step_moving_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift, windy,
-                                     me.push, decay, drift, gain, h, shift_in[flame], rest_points[p], turn_in[flame],
+        pos, vel = step_moving_point(free, state_out.x[flame, p], state_out.v[flame, p] * decay + drift, f_in[flame, p],
+                                     lift, windy, me.push, gain, h, shift_in[flame], rest_points[p], turn_in[flame],
                                      True, state_out.first_nonfinite, state_out.failed, flame, step)
     else:
         pos, vel = step_point(free, state_out.x[flame, p], state_out.v[flame, p], f_in[flame, p], lift, windy,

@@ -75,9 +75,10 @@ class Stepper:
         return 0
 
     @classmethod
-    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
-        """The kernels this variant launches for a cloth of ``topology`` (to compile them ahead), ``directed``:
-        with moving bases, curves or drag (:mod:`.direct`)."""
+    def kernels(cls, topology, direction: int = 0) -> list[wp.Kernel]:
+        """The kernels this variant launches for a cloth of ``topology`` (to compile them ahead), for a
+        ``direction`` (:attr:`~silkflame_warp.sim.control.Control.direction`: 0 plain, 1 with moving bases or
+        curves, 2 also with air drag; :mod:`.direct`)."""
         raise NotImplementedError
 
     def step(self, n_steps: int) -> None:
@@ -98,13 +99,13 @@ class RecordedStepper(Stepper):
     capturable = True
 
     @classmethod
-    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
-        """The many-step kernel for a cloth of ``topology``, ``directed`` or not."""
+    def step_kernel(cls, topology, direction: int = 0) -> wp.Kernel:
+        """The many-step kernel for a cloth of ``topology`` and a ``direction``."""
         raise NotImplementedError
 
     @classmethod
-    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
-        return [cls.step_kernel(topology, directed), advance_clock]
+    def kernels(cls, topology, direction: int = 0) -> list[wp.Kernel]:
+        return [cls.step_kernel(topology, direction), advance_clock]
 
     def _use(self, launches: list) -> None:
         self._launches = launches
@@ -155,9 +156,9 @@ class ReferenceStepper(Stepper):
         self._graph = None
 
     @classmethod
-    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
+    def kernels(cls, topology, direction: int = 0) -> list[wp.Kernel]:
         return [eval_spring_forces, integrate_points, collide_points, update_heat, advance_clock,
-                *([apply_control] if directed else [])]
+                *([apply_control] if direction else [])]
 
     def step(self, n_steps: int) -> None:
         """Advance every flame by ``n_steps`` steps, frame by frame, and the clock with them."""

@@ -168,10 +168,11 @@ def _flame_parts(n_points: int) -> tuple:
 
 @functools.cache
 def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], turns: int = 1,
-                      directed: bool = False) -> wp.Kernel:
+                      direction: int = 0) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`), a block stepping ``turns``
-    flames in turn; compiled once per grid, ``turns`` and ``directed``: with moving bases, curves and
+    flames in turn; compiled once per grid, ``turns`` and ``direction`` (0 plain; 1 directed: with moving
+    bases and curves; 2 directed with air drag): with moving bases, curves and
     drag (:mod:`.direct`; ``base_out`` holds each base's world translation, read at the start and
     written at the end), each step reading the flame's parameters at its middle and its base's pose at
     its end, every lane alike, and its points taking :func:`~.integrate.step_moving_point` and
@@ -259,12 +260,12 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             gain = h * props.inv_mass
             base, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
             decay, drift = float(1.0), wp.vec3(0.0)
-            if wp.static(directed):  # where the last call left the base
+            if wp.static(direction > 0):  # where the last call left the base
                 base = wp.vec3d(base_out[flame])
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
-                if wp.static(directed):  # every lane alike: the flame's parameters, gate and pose for this step
+                if wp.static(direction > 0):  # every lane alike: the flame's parameters, gate and pose for this step
                     props, end, spin = directed_step(constants, curves_in, flame, step, dt)
                     gain = h * props.inv_mass
                     decay, drift = air_drag(props.drag, props.air, gain)
@@ -284,22 +285,24 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     pos, vel = read_point(states, old, q)
                     bits = wp.tile_extract(links, q)
                     if (bits & free_bit) == 0:
-                        if wp.static(directed):
+                        if wp.static(direction > 0):
                             pos, vel = pinned_point(rest_points[q], spin, pos, shift, h)
                         else:
                             vel = wp.vec3(0.0)
                     else:
                         force = spring_sum(states, old, q, bits, pos, vel, props)
-                        if wp.static(directed):
+                        if wp.static(direction == 2):  # air drag
+                            vel = vel * decay + drift
+                        if wp.static(direction > 0):
                             pos, vel = step_moving_point(True, pos, vel, force, props.buoyancy, windy, props.push,
-                                                         decay, drift, gain, h, shift, rest_points[q], spin, ok,
-                                                         first_nonfinite_out, failed_out, flame, step)
+                                                         gain, h, shift, rest_points[q], spin, ok, first_nonfinite_out,
+                                                         failed_out, flame, step)
                         else:
                             pos, vel = step_point(True, pos, vel, force, props.buoyancy, windy, props.push, gain, h,
                                                   ok, first_nonfinite_out, failed_out, flame, step)
                     wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
             store_flame(states, n_steps % 2, x_out, v_out, flame, lane, lanes)
-            if wp.static(directed):
+            if wp.static(direction > 0):
                 if lane == 0:
                     base_out[flame] = base
 
@@ -380,12 +383,12 @@ class TiledStepper(RecordedStepper):
         return plain
 
     @classmethod
-    def step_kernel(cls, topology, directed: bool = False) -> wp.Kernel:
-        return step_flames_tiled(*topology.grid, 1, directed)
+    def step_kernel(cls, topology, direction: int = 0) -> wp.Kernel:
+        return step_flames_tiled(*topology.grid, 1, direction)
 
     @classmethod
-    def kernels(cls, topology, directed: bool = False) -> list[wp.Kernel]:
-        return [*super().kernels(topology, directed), step_flames_tiled(*topology.grid, TURNS, directed)]
+    def kernels(cls, topology, direction: int = 0) -> list[wp.Kernel]:
+        return [*super().kernels(topology, direction), step_flames_tiled(*topology.grid, TURNS, direction)]
 
     @classmethod
     def speed_rank(cls, device) -> int:
@@ -399,7 +402,7 @@ class TiledStepper(RecordedStepper):
 
         def record(turns: int):
             return wp.launch_tiled(
-                step_flames_tiled(*model.topology.grid, turns, control.directed), dim=[-(-model.n_flames // turns)],
+                step_flames_tiled(*model.topology.grid, turns, control.direction), dim=[-(-model.n_flames // turns)],
                 inputs=[0, model.point_free, model.rest_points, model.offsets_device, wp.float64(dt), control.flames,
                         control.curves, state.clock],
                 outputs=[state.x, state.v, state.first_nonfinite, state.failed, control.base],

@@ -149,9 +149,16 @@ class Control:
         return dict(self._curves)
 
     @property
+    def direction(self) -> int:
+        """What the steps must evaluate (:mod:`~silkflame_warp.kernels.direct`): 0 nothing beyond the plain
+        model, 1 curves or moving bases, 2 air drag too. Each has step kernels of its own."""
+        dragged = bool(self.values["drag"].any()) or "drag" in self._curves
+        return 2 if dragged else int(bool(self._curves))
+
+    @property
     def directed(self) -> bool:
-        """Whether the steps must evaluate curves, moving bases or drag (:mod:`~silkflame_warp.kernels.direct`)."""
-        return bool(self._curves) or bool(self.values["drag"].any())
+        """Whether the steps must evaluate curves, moving bases or drag (:attr:`direction` > 0)."""
+        return self.direction > 0
 
     # --- curves and bases ----------------------------------------------------------------------
 

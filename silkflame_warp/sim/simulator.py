@@ -154,7 +154,7 @@ class Simulator:
         """Make the stepper for the control as it is (directed or not, its curve table), and forget the graphs
         of the last one."""
         self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
-        self._recorded = (self.control.layout, self.control.directed)
+        self._recorded = (self.control.layout, self.control.direction)
         self._stepper = STEPPERS[self.variant](self.model, self.state, self.control, self.scene.sim_dt,
                                                before_frame=lambda k: self.control.place_colliders(self.frame + k))
 
@@ -261,7 +261,7 @@ class Simulator:
             SimulationError: A flame's positions stopped being finite; names the flame and frame.
         """
         frames = check_int("frames", frames, 0)
-        if self._recorded != (self.control.layout, self.control.directed):
+        if self._recorded != (self.control.layout, self.control.direction):
             self._record()
         if self.device.is_cuda:
             self._check_finite()  # earlier calls' failures, as far as the device has got

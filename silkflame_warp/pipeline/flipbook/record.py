@@ -132,7 +132,7 @@ def record(sim: Simulator, first: int, last: int, heat: bool) -> Recording:
     positions = np.empty((n, sim.n_flames, sim.scene.cloth.n_points, 3), np.float32)
     temperatures = np.empty((n, sim.n_flames, sim.scene.cloth.n_points), np.float32) if heat else None
 
-    placed = sim.control.directed or sim.scene.orient.any()
+    placed = sim.moving
 
     def keep(index: int, frame: dict) -> None:
         positions[index] = _from_offsets(sim, frame["positions"]) if placed else frame["positions"]
