@@ -104,6 +104,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
                          f"not to {'--out ' + args.out if args.out else 'a run without --out'}")
     if args.velocities and args.out is None:
         raise ParamError("--velocities applies to the frames written with --out, and no --out was given")
+    _check_shot_flags(args)
     if args.size is not None and args.preview is None:
         raise ParamError(f"--size {args.size} applies to --preview, and no --preview was given")
     if args.preview is not None:
@@ -116,20 +117,57 @@ def _cmd_run(args: argparse.Namespace) -> None:
         width, height = _parse_size(args.size or DEFAULT_SIZE)
         check_image_path(args.preview, 1, (width, height), what="--preview")
     scene = load_scene(args.scene, emit_from=args.emit_from)
+    usd = _usd_output(args, scene, suffix)
     frames = scene.frames if args.frames is None else args.frames
     sim = Simulator(scene, device=args.device, variant=args.variant)
     flames = _count(scene.n_flames, "flame")
     print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}, "
           f"{sim.variant} variant")
     stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name, estimate=True),
-                     clip_frames=args.clip_frames, velocities=args.velocities)
+                     clip_frames=args.clip_frames, velocities=args.velocities, usd=usd)
     line = f"simulated {frames} frames in {stats.sim_seconds:.3f} s: {stats.sim_fps:,.0f} frames/s"
     if stats.path is not None:
-        line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}"
+        line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}{usd.describe(scene) if usd else ''}"
     print(line)
+    if args.compose is not None:
+        from ..io.usd_shot import write_composition
+
+        print(f"wrote {write_composition(args.compose, stats.path, scene.shot, '--compose')}: the fire layer over "
+              f"the shot {scene.shot.stage}")
     if args.preview is not None:
         path = write_images(args.preview, [SimulatorRenderer(sim, width, height).render()])
         print(f"wrote {path}: the last frame, {width}x{height}")
+
+
+def _check_shot_flags(args: argparse.Namespace) -> None:
+    """``--over``, ``--merge``, ``--rate`` and ``--compose``: what needs no scene to check."""
+    from ..core.params import ParamError
+    from ..io.publish import check_output_path
+    from ..io.usd_shot import COMPOSE_SUFFIXES
+
+    given = [flag for flag, value in (("--over", args.over), ("--merge", args.merge), ("--rate", args.rate),
+                                      ("--compose", args.compose)) if value]
+    if given and args.out is None:
+        raise ParamError(f"{given[0]} applies to the file written with --out, and no --out was given")
+    if args.compose is not None:
+        if not args.over:
+            raise ParamError(f"--compose {args.compose}: applies with --over (it sublayers the layer over the shot "
+                             "onto the shot), and no --over was given")
+        check_output_path(args.compose, COMPOSE_SUFFIXES, "--compose")
+
+
+def _usd_output(args: argparse.Namespace, scene, suffix: str):
+    """The layout of a USD ``--out`` (None for other files), checked against ``scene``."""
+    from ..core.params import ParamError
+    from ..pipeline.export import USD_SUFFIXES
+    from ..pipeline.shot import FLAGS, UsdOutput, check_usd_output
+
+    usd = UsdOutput(over=args.over, merge=args.merge or None, rate=args.rate)
+    check_usd_output(usd, scene, suffix, args.clip_frames, FLAGS)
+    if args.compose is not None and scene.shot is None:
+        raise ParamError("--compose needs the scene's shot: its flames come from no stage (give the scene [emit], or "
+                         "--emit-from STAGE)")
+    return usd if suffix in USD_SUFFIXES else None
 
 
 def _check_count(flag: str, value: int | None, lower: int) -> None:
@@ -460,6 +498,18 @@ def _add_run(commands, parents: list) -> None:
     run.add_argument("--velocities", action="store_true",
                      help="also write point velocities: for motion blur in USD, a 'velocities' array in .npz "
                           "(about doubles the file)")
+    run.add_argument("--over", action="store_true",
+                     help="USD: write a layer to sublayer onto the scene's shot (its [emit] stage): each flame under "
+                          "the prim it came from, the rest under /Fire (docs/layout.md)")
+    run.add_argument("--compose", metavar="STAGE",
+                     help="with --over: also write this stage (.usda, .usdc, .usd), which sublayers the --out layer "
+                          "over the shot")
+    run.add_argument("--rate", choices=("shot", "sim"),
+                     help="USD: a frame at each of the shot's time codes (shot), or every simulated frame (sim); "
+                          "default: shot when the scene has a shot, else sim")
+    run.add_argument("--merge", action="store_true",
+                     help="USD: one mesh per material and a few representative lights, for crowds (as [look] "
+                          "merge = true)")
     run.add_argument("--emit-from", metavar="STAGE",
                      help="place the flames from this USD stage instead of the scene's [layout] and [motion]: as "
                           "the scene's [emit] table says, or at the prims marked silkflame:emit = true")

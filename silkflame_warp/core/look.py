@@ -129,6 +129,8 @@ class Look:
             time-sampled ``primvars:st``, which every DCC reads, Blender included; or
             ``"transform"``, a time-sampled UsdTransform2d, smaller in .usda but read only by
             Hydra-based viewers (Blender shows one fixed cell).
+        merge: USD exports hold one mesh per material and a few representative lights
+            (:mod:`silkflame_warp.io.usd_merge`); the renderer draws the flames alike.
     """
 
     textures: np.ndarray
@@ -140,6 +142,7 @@ class Look:
     colliders: tuple[str, ...] = ()
     ground: bool = False
     sequence_encoding: str = "st"
+    merge: bool = False
 
     @classmethod
     def from_scene(cls, scene, heat_base: np.ndarray | None = None) -> Look:
@@ -156,4 +159,4 @@ class Look:
         return cls(textures=scene.textures, textured=scene.textured, sequencing=scene.sequencing,
                    lights=scene.lights, light_intensity=scene.light_intensity,
                    heat_base=heat_base if scene.heat else None, colliders=tuple(c.type for c in scene.colliders),
-                   ground=scene.ground)
+                   ground=scene.ground, merge=scene.merge)

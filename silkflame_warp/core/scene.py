@@ -45,6 +45,7 @@ from a TOML scene file (:meth:`Scene.load`). Scene file format::
     lights = true                # false: export no flame lights (and light nothing in previews)
     light_intensity = 10.0       # intensity of each flame's light, >= 0
     ground = false               # true: a ground plane at Y = 0, lit by the flames (previews, USD)
+    merge = false                # true: USD holds one mesh per material and a few lights (crowds)
 
     [[colliders]]                # any number of spheres and capsules, world space
     type = "sphere"              # or "capsule", with a = [x, y, z] and b = [x, y, z]
@@ -125,6 +126,8 @@ class Scene:
         light_intensity: Intensity of each flame's light at its brightest, >= 0.
         ground: Previews draw an opaque ground plane at Y = 0, lit by the flames' lights, and USD
             exports it with a plain material.
+        merge: USD exports hold one mesh per material with all its flames, and a few representative lights
+            instead of one per flame, for crowds (see :mod:`silkflame_warp.io.usd_merge`).
         shot: Where the flames were placed from (:class:`~silkflame_warp.core.emit.Shot`): the layout stage
             of ``[emit]``, its clock (time codes per second, start and end) and each flame's prim; None for
             flames laid out otherwise.
@@ -147,6 +150,7 @@ class Scene:
     lights: bool = True
     light_intensity: float = 10.0
     ground: bool = False
+    merge: bool = False
     orient: Any = None
     motion: Any = None
     shot: Any = None
@@ -160,7 +164,7 @@ class Scene:
         self.frame_dt = check_real("frame_dt", self.frame_dt, 0.0, lower_open=True, unit="seconds")
         for name, lower, upper in (("substeps", 1, MAX_SUBSTEPS), ("frames", 1, None), ("seed", 0, None)):
             setattr(self, name, check_int(name, getattr(self, name), lower, upper))
-        for name in ("textured", "sequencing", "lights", "ground"):
+        for name in ("textured", "sequencing", "lights", "ground", "merge"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ParamError(f"look.{name} = {getattr(self, name)!r}: must be true or false")
         if not isinstance(self.heat, (bool, np.bool_)):
@@ -481,7 +485,7 @@ _TOP_KEYS = ("name", "description", *_SCALAR_KEYS, "cloth", "layout", "motion", 
 _LAYOUT_KEYS = ("flames", "separation", "offsets", "orient")
 _MOTION_KEYS = tuple(f.name for f in dataclasses.fields(Motion))
 _EMIT_KEYS = tuple(f.name for f in dataclasses.fields(Emit))
-_LOOK_KEYS = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground")
+_LOOK_KEYS = ("textures", "textured", "sequencing", "lights", "light_intensity", "ground", "merge")
 _COLLIDER_KEYS = tuple(f.name for f in dataclasses.fields(Collider))
 
 

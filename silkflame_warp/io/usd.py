@@ -143,11 +143,11 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdUtils, Vt
+    from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdUtils, Vt
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("writing USD needs the USD Python bindings: pip install usd-core") from exc
 
-from ..core.look import GROUND_ALBEDO, Look, heat_opacity, heat_tint, reference_speed
+from ..core.look import Look, heat_opacity, heat_tint, reference_speed
 from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..textures import N_FLAME_TEXTURES
@@ -164,7 +164,8 @@ from .publish import (
 from .usd_bases import Bases
 from .usd_clips import CLIP_SET, Clips
 from .usd_colliders import Colliders
-from .usd_lights import Lights
+from .usd_ground import define_ground
+from .usd_lights import Lights, mean_speed
 from .usd_looks import Looks
 
 __all__ = ["UsdWriter", "flame_names"]
@@ -402,22 +403,8 @@ class UsdWriter(FrameWriter):
         return stage
 
     def _define_ground(self, stage: Usd.Stage, material: Sdf.Path) -> None:
-        """The ground plane at Y = 0: a square under every flame, two rest heights beyond the outermost."""
-        margin = 2.0 * float(np.ptp(self._topology.rest_points[:, 1]))  # two rest heights, metres
-        lo = self._offsets[:, [0, 2]].min(axis=0) - margin
-        hi = self._offsets[:, [0, 2]].max(axis=0) + margin
-        corners = [(lo[0], lo[1]), (lo[0], hi[1]), (hi[0], hi[1]), (hi[0], lo[1])]  # counter-clockwise from +Y
-        mesh = UsdGeom.Mesh.Define(stage, ROOT.AppendChild(GROUND))
-        mesh.CreatePointsAttr(Vt.Vec3fArray([Gf.Vec3f(float(x), 0.0, float(z)) for x, z in corners]))
-        mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(float(lo[0]), 0.0, float(lo[1])),
-                                             Gf.Vec3f(float(hi[0]), 0.0, float(hi[1]))]))
-        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4]))
-        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray([0, 1, 2, 3]))
-        mesh.CreateNormalsAttr(Vt.Vec3fArray([Gf.Vec3f(0.0, 1.0, 0.0)] * 4))
-        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        mesh.CreateDisplayColorAttr(Vt.Vec3fArray([Gf.Vec3f(*GROUND_ALBEDO)]))
-        UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(Looks.define_ground(stage, material))
+        """The ground plane at Y = 0 (:func:`~silkflame_warp.io.usd_ground.define_ground`)."""
+        define_ground(stage, ROOT.AppendChild(GROUND), material, self._topology, self._offsets)
 
     def _define_flame(
         self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material
@@ -488,14 +475,9 @@ class UsdWriter(FrameWriter):
                 layer.SetTimeSample(attrs["displayOpacity"], frame, Vt.FloatArray.FromNumpy(alpha[i]))
 
     def _mean_speed(self, positions: np.ndarray, velocities: np.ndarray | None) -> np.ndarray:
-        """``(n_flames,)`` mean point speed this frame, m/s (0 on a first frame without velocities)."""
+        """``(n_flames,)`` mean point speed this frame, m/s (:func:`~silkflame_warp.io.usd_lights.mean_speed`)."""
         previous, self._previous = self._previous, positions.copy()
-        if velocities is None:
-            if previous is None:
-                return np.zeros(len(positions))
-            velocities = (positions - previous) / self._frame_dt
-        v = np.ascontiguousarray(velocities.transpose(0, 2, 1), dtype=np.float64)  # (n, 3, n_points): fast to reduce
-        return np.sqrt((v * v).sum(axis=1)).mean(axis=1)
+        return mean_speed(positions, previous, velocities, self._frame_dt)
 
 
 def _export_ids(path: Path) -> set[str] | None:

@@ -14,7 +14,7 @@ from ..core.look import flame_lights, light_radius, texture_colours
 from ..core.params import Cloth
 from .usd_keys import LinearKeys
 
-__all__ = ["LIGHT_TOLERANCE", "Lights"]
+__all__ = ["LIGHT_TOLERANCE", "Lights", "mean_speed"]
 
 LIGHT_TOLERANCE = {"light_translate": 1e-3, "intensity": 1e-3, "color": 1e-3}
 """Largest error of a light's interpolated position (metres), intensity (a fraction of
@@ -90,3 +90,23 @@ class Lights:
             layer.SetTimeSample(attrs["light_translate"], frame, Gf.Vec3f(x, y, z))
             layer.SetTimeSample(attrs["intensity"], frame, intensity)
             layer.SetTimeSample(attrs["color"], frame, Gf.Vec3f(r, g, b))
+
+
+def mean_speed(positions: np.ndarray, previous: np.ndarray | None, velocities: np.ndarray | None,
+               frame_dt: float) -> np.ndarray:
+    """``(n_flames,)`` mean point speed of each flame this frame, m/s: the speed that texture sequencing and the
+    lights use.
+
+    Args:
+        positions: ``(n_flames, n_points, 3)`` local positions, metres.
+        previous: The previous frame's local positions, or None on the first frame.
+        velocities: The points' velocities in the flame's frame, m/s, or None: then the displacement since
+            ``previous`` over ``frame_dt`` (0 on the first frame).
+        frame_dt: Seconds between the frames.
+    """
+    if velocities is None:
+        if previous is None:
+            return np.zeros(len(positions))
+        velocities = (positions - previous) / frame_dt
+    v = np.ascontiguousarray(velocities.transpose(0, 2, 1), dtype=np.float64)  # (n, 3, n_points): fast to reduce
+    return np.sqrt((v * v).sum(axis=1)).mean(axis=1)

@@ -42,7 +42,7 @@ def check_output(path: str | Path, what: str = "output") -> Path:
 
 
 def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int | None = None,
-                names: list[str] | None = None, clip_set: str | None = None):
+                names: list[str] | None = None, clip_set: str | None = None, usd=None):
     """A writer for ``frames`` frames of ``sim``, the first being its current frame.
 
     The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`. USD files take the
@@ -51,7 +51,9 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     (:class:`~silkflame_warp.io.usd.UsdWriter`); ``names`` and ``clip_set`` go to it too (a shard of
     a larger export keeps its flames' global names). Where the flames' bases move or turn
     (:func:`moving`) either writer takes every frame's base poses. Frames go in through
-    :func:`write_frame`.
+    :func:`write_frame`. A USD file over the scene's shot, at its rate or merged (``usd``, a
+    :class:`~silkflame_warp.pipeline.shot.UsdOutput`, or the scene's ``[look] merge``) is written by
+    :func:`~silkflame_warp.pipeline.shot.shot_writer`'s writer.
 
     Raises:
         ParamError: Unknown suffix, a directory, or the file cannot be written.
@@ -60,6 +62,11 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     path = check_output(path)
     suffix = path.suffix.lower()
     model, scene = sim.model, sim.scene
+    from .shot import shot_writer
+
+    laid_out = shot_writer(path, sim, usd, clip_frames=clip_frames, names=names, clip_set=clip_set)
+    if laid_out is not None:
+        return laid_out
     if suffix in USD_SUFFIXES:
         from ..core.look import Look
         from ..io.usd import UsdWriter
@@ -271,6 +278,7 @@ def simulate(
     names: list[str] | None = None,
     clip_set: str | None = None,
     sinks: Sequence[Sink] = (),
+    usd=None,
 ) -> RunStats:
     """Step ``sim`` by ``frames`` frames, handing every frame to ``out``'s writer and to ``sinks``.
 
@@ -306,6 +314,8 @@ def simulate(
         names: For USD output, the flame prims' names (:func:`open_writer`).
         clip_set: For USD output, the value-clip set's name (:func:`open_writer`).
         sinks: Called with every frame (:data:`Sink`).
+        usd: For USD output, its layout (:class:`~silkflame_warp.pipeline.shot.UsdOutput`: over the shot, at
+            its rate, merged).
 
     Raises:
         ParamError, OutputError: See :func:`open_writer`.
@@ -313,7 +323,7 @@ def simulate(
             raises, nothing is written.
     """
     frames = check_int("frames", frames, 0)
-    writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set) if out is not None else None
+    writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set, usd) if out is not None else None
     outputs = _Outputs(sim, writer, sinks, velocities)
     sim_seconds = 0.0
     chunks = _Chunks(every_frame=outputs.active)
