@@ -168,7 +168,7 @@ from .usd_ground import define_ground
 from .usd_lights import Lights, mean_speed
 from .usd_looks import Looks
 
-__all__ = ["UsdWriter", "flame_names"]
+__all__ = ["UsdWriter", "flame_names", "publish_stage"]
 
 
 ROOT = Sdf.Path("/Flames")
@@ -352,15 +352,7 @@ class UsdWriter(FrameWriter):
                     self._clips.finish(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset, self._declared)
                 self._stage.Save()
             self._stage = None
-            if self.path.suffix.lower() == ".usdz":
-                with output_errors(self.path, "packaging the .usdz"):
-                    packaged = UsdUtils.CreateNewUsdzPackage(
-                        Sdf.AssetPath(str(self._staging.path / self._layer_name)),
-                        str(self._staging.path / self.path.name))
-                if not packaged:
-                    raise OutputError(f"cannot write {self.path}: packaging the .usdz failed")
-            with output_errors(self.path, "moving it into place"):
-                self._staging.commit(self.path.name)
+            publish_stage(self._staging, self.path, self._layer_name)
         except BaseException:
             self.abort()
             raise
@@ -489,6 +481,23 @@ def _export_ids(path: Path) -> set[str] | None:
     except Exception:  # noqa: BLE001 - any unreadable or foreign file: keep every folder
         return None
     return {value} if isinstance(value, str) else None
+
+
+def publish_stage(staging: StagingDir, path: Path, layer: str) -> None:
+    """Publish a stage saved as ``layer`` in ``staging`` at ``path``: packaged first into a .usdz where ``path`` is
+    one, then moved into place, the one commit point (:meth:`~silkflame_warp.io.publish.StagingDir.commit`).
+
+    Raises:
+        OutputError: Packaging or moving failed; nothing is published.
+    """
+    if path.suffix.lower() == ".usdz":
+        with output_errors(path, "packaging the .usdz"):
+            packaged = UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(staging.path / layer)),
+                                                     str(staging.path / path.name))
+        if not packaged:
+            raise OutputError(f"cannot write {path}: packaging the .usdz failed")
+    with output_errors(path, "moving it into place"):
+        staging.commit(path.name)
 
 
 def flame_names(start: int, stop: int) -> list[str]:

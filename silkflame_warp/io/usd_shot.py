@@ -36,7 +36,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, UsdGeom, UsdUtils
+from pxr import Sdf, UsdGeom
 
 from ..core.emit import Shot
 from ..core.look import Look
@@ -45,7 +45,6 @@ from ..core.topology import Topology
 from .publish import (
     USD_SUFFIXES,
     FrameWriter,
-    OutputError,
     StagingDir,
     atomic_path,
     check_output_path,
@@ -53,7 +52,7 @@ from .publish import (
     short_name,
 )
 from .resample import Resampled
-from .usd import EXPORT_KEY, UsdWriter, _export_ids, flame_names
+from .usd import EXPORT_KEY, UsdWriter, _export_ids, flame_names, publish_stage
 from .usd_clips import CLIP_SET
 from .usd_clock import Clock, set_clock
 from .usd_merge import MergedWriter
@@ -158,13 +157,7 @@ class ShotWriter(FrameWriter):
                     lay_over(self._data, self._parents, self._names, self._clock, self._shot, self._poses.poses())
             with output_errors(self.path, "saving the stage"):
                 self._write_top(frames)
-                if self.path.suffix.lower() == ".usdz":
-                    main = self._staging.path / self._layer_name
-                    if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(main)),
-                                                         str(self._staging.path / self.path.name)):
-                        raise OutputError(f"cannot write {self.path}: packaging the .usdz failed")
-            with output_errors(self.path, "moving it into place"):
-                self._staging.commit(self.path.name)
+            publish_stage(self._staging, self.path, self._layer_name)
         except BaseException:
             self.abort()
             raise
