@@ -14,9 +14,9 @@ names (:class:`~silkflame_warp.core.emit.Emit`), and says where each flame stand
   timeCodesPerSecond``. With ``follow``, the world transforms and the mesh's points are read at every
   time code from start to end (and at any sample between), and each simulation frame between two of them
   interpolates them, linearly for the translation and by slerp for the rotation. The flames' motions
-  (:class:`~silkflame_warp.Motion`) are keyed at every simulation frame, with Euler angles kept continuous
-  from key to key, so the linear steps between keys 10 ms apart follow the slerp; before the start and
-  after the end the flames hold.
+  (:class:`~silkflame_warp.Motion`) are keyed at every simulation frame up to the last time code, and at that
+  code's own time, with Euler angles kept continuous from key to key, so the linear steps between keys 10 ms
+  apart follow the slerp; before the start and after the end the flames hold.
 
 Custom attributes on a prim (a mesh's count for all its flames): ``silkflame:params:<field>`` overrides
 that :class:`~silkflame_warp.FlameParams` field (a number, or a 3-vector for ``wind`` and ``air``; with
@@ -367,6 +367,7 @@ def _keyed(codes: np.ndarray, translation: np.ndarray, rotation: np.ndarray, sho
     check_host_memory(n_keys * int(moving.sum()) * KEY_BYTES,
                       f"emit.follow: the motions of {int(moving.sum()):,} flames keyed at {n_keys:,} frames")
     t = np.arange(n_keys) * frame_dt
+    t[-1] = min(t[-1], (codes[-1] - shot.start) / shot.time_codes_per_second)  # the last key at the end itself
     code = np.minimum(shot.time_code(t), codes[-1])
     i = np.clip(np.searchsorted(codes, code, side="right") - 1, 0, len(codes) - 2)
     s = np.clip((code - codes[i]) / (codes[i + 1] - codes[i]), 0.0, 1.0)[:, None]
