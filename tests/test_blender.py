@@ -316,3 +316,56 @@ def test_blender_import_errors_are_one_line_and_leave_nothing(tmp_path, monkeypa
     err = capsys.readouterr().err
     assert "failed (exit 3): Error: cannot open display" in err and err.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no .blend, nothing half-written
+
+
+LAYOUT = Path(__file__).with_name("blender_layout.py")
+LAYOUT_FRAMES = [1, 8, 16, 23]
+"""Frames of the layout checked: the shot's last, 24, is 95.8 simulated frames in, where the flame stands between
+its last frame before the end and the next, held at the end, so short of its prim by the blend of the two."""
+
+
+@pytest.fixture(scope="module")
+def layout(blender, tmp_path_factory):
+    """A layout made in Blender (an animated empty and a mesh) and exported by Blender's own USD exporter, read by
+    silkflame through [emit] (a flame at the empty), written as a layer over the shot with the stage that composes
+    both, and that stage imported back with ``silkflame blender-import``: (folder, the empty's world matrices by
+    frame, what Blender sees of the import)."""
+    folder = tmp_path_factory.mktemp("layout")
+    command = blender_command(blender, str(folder))
+    command[command.index(str(SCRIPT))] = str(LAYOUT)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:] + done.stdout[-3000:]
+    (folder / "fire.toml").write_text('[cloth]\nwidth = 4\nheight = 5\nspacing = 0.1\n\n[emit]\nstage = "shot.usda"\n'
+                                      'prims = ["/root/Torch"]\nfollow = true\n')
+    assert main(["run", str(folder / "fire.toml"), "--device", "cpu", "--out", str(folder / "fire.usdc"), "--over",
+                 "--compose", str(folder / "shot_with_fire.usda")]) == 0
+    assert main(["blender-import", str(folder / "shot_with_fire.usda"), "--out", str(folder / "shot.blend"),
+                 "--blender", blender]) == 0
+    jobs = {"script": str(SCRIPT), "jobs": [{"name": "layout", "blend": str(folder / "shot.blend"),
+                                             "frames": LAYOUT_FRAMES}]}
+    (folder / "jobs.json").write_text(json.dumps(jobs))
+    command = blender_command(blender, str(folder / "jobs.json"), str(folder / "result.json"))
+    command[command.index(str(SCRIPT))] = str(PROBE)
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:] + done.stdout[-3000:]
+    empty = {int(f): np.array(m) for f, m in json.loads((folder / "empty.json").read_text()).items()}
+    return folder, empty, json.loads((folder / "result.json").read_text())["layout"]
+
+
+def test_flames_placed_from_a_blender_layout_follow_its_empty_back_in_blender(layout):
+    """Blender's export of an animated empty, read through [emit] and written over the shot, imported back: the
+    flame is the empty's child, and at every sampled frame its vertices are its own points (the USD's, in the
+    flame's frame) placed by the empty's world matrix in the scene it was made in."""
+    folder, empty, got = layout
+    assert got["objects"]["flame_0000"]["parent"] == "Torch" and got["objects"]["flame_0000_light"]["parent"] == "Torch"
+    assert got["frame_range"] == [1, 24] and got["fps"] == 24
+    stage = Usd.Stage.Open(str(folder / "shot_with_fire.usda"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/root/Torch/flame_0000"))
+    bases = []
+    for frame in LAYOUT_FRAMES:
+        local = np.array(mesh.GetPointsAttr().Get(frame), dtype=np.float64)
+        expected = local @ empty[frame][:3, :3].T + empty[frame][:3, 3]
+        vertices = np.array(got["frames"][str(frame)]["meshes"]["flame_0000"]["vertices"])
+        np.testing.assert_allclose(vertices, expected, rtol=0, atol=1e-4, err_msg=f"frame {frame}")
+        bases.append(empty[frame][:3, 3])
+    assert np.linalg.norm(bases[-1] - bases[0]) > 2.0  # carried across the scene
