@@ -311,3 +311,9 @@ def test_rate_shot_needs_a_shot_and_merge_refuses_sequencing(tmp_path, capsys):
     assert main(["run", str(tmp_path / "seq.toml"), "--out", str(tmp_path / "b.usdc")]) == 2
     assert "[look] merge: the scene's texture sequencing" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.usdc"))
+
+
+def test_the_crowd_scene_of_the_docs_is_merged_on_the_packaged_log():
+    """docs/layout.md's crowd: docs/crowd.toml, beside the repository's scenes, places 400 merged flames."""
+    scene = sf.load_scene(Path(__file__).parents[1] / "docs" / "crowd.toml")
+    assert scene.n_flames == 400 and scene.merge and set(scene.shot.prims) == {"/World/Log/mesh"}
