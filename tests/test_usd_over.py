@@ -212,7 +212,7 @@ def test_merged_points_are_the_per_flame_exports_and_its_lights_a_few(tmp_path):
     merged = Usd.Stage.Open(str(simulate(sf.Simulator(scene, device="cpu"), 10, out=tmp_path / "merged.usdc",
                                          usd=UsdOutput(merge=True)).path))
     meshes = [p for p in merged.Traverse() if p.IsA(UsdGeom.Mesh)]
-    assert sorted(p.GetName() for p in meshes) == [f"merged_flame_texture_{k}" for k in range(3)]
+    assert sorted(p.GetName() for p in meshes) == [f"merged_flame_texture_{k}_flame_000{k}" for k in range(3)]
     for prim in meshes:
         names = list(prim.GetCustomDataByKey("silkflame:flames"))
         primvars = UsdGeom.PrimvarsAPI(prim)
@@ -228,6 +228,28 @@ def test_merged_points_are_the_per_flame_exports_and_its_lights_a_few(tmp_path):
     each = [UsdLux.SphereLight(p) for p in plain.Traverse() if p.IsA(UsdLux.SphereLight)]
     assert sum(light.GetIntensityAttr().Get(0) for light in lights) == pytest.approx(
         sum(light.GetIntensityAttr().Get(0) for light in each), rel=1e-6)
+
+
+def test_merged_shards_compose_into_every_flame(tmp_path):
+    """Merged files of two flame ranges (a farm's shards, their flames' global names) sublayered into one stage:
+    their meshes and lights keep apart, and every flame is there once, where one process puts it."""
+    scene = sf.Scene.grid(8, cloth=sf.Cloth(width=3, height=3), textures=[0, 1] * 4, frames=4)
+    whole = Usd.Stage.Open(str(simulate(sf.Simulator(scene, device="cpu"), 4, out=tmp_path / "whole.usda").path))
+    parts = [simulate(sf.Simulator(scene.slice(a, b), device="cpu"), 4, out=tmp_path / f"part_{a}.usdc",
+                      names=flame_names(a, b), usd=UsdOutput(merge=True)).path for a, b in ((0, 3), (3, 8))]
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "farm.usda"))
+    layer.subLayerPaths[:] = [f"./{p.name}" for p in reversed(parts)]
+    layer.Save()
+    stage = Usd.Stage.Open(layer)
+    meshes = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == 4 and sum(p.IsA(UsdLux.SphereLight) for p in stage.Traverse()) == 8
+    seen = []
+    for prim in meshes:
+        names = list(prim.GetCustomDataByKey("silkflame:flames"))
+        for name, flame in zip(names, _placed(stage, prim.GetPath(), 4.0).reshape(len(names), -1, 3)):
+            np.testing.assert_allclose(flame, _stand_alone(whole, name, 4.0), rtol=0, atol=1e-5)
+        seen += names
+    assert sorted(seen) == flame_names(0, 8)
 
 
 def test_merged_over_the_shot_sits_under_fire_in_world_space(runs, shot):
@@ -285,6 +307,14 @@ def test_run_over_and_compose_on_the_command_line(shot, capsys):
     assert main([*args, "--merge", "--rate", "sim"]) == 0
     assert "(stand-alone, merged, every simulated frame)" in capsys.readouterr().out
     assert _digest(shot) == before
+    torch = folder / "torch.usda"
+    assert main(["run", "torch", "--device", "cpu", "--frames", "3", "--out", str(torch), "--over"]) == 0
+    assert "(a layer of /Fire alone, every simulated frame)" in capsys.readouterr().out
+    stage = Usd.Stage.Open(str(torch))  # no shot: every flame under /Fire, its transform the world's
+    assert [str(p) for p in _flames(stage).values()] == ["/Fire/flame_0000"]
+    ops = UsdGeom.Xformable(stage.GetPrimAtPath("/Fire/flame_0000")).GetOrderedXformOps()
+    assert [op.GetOpName() for op in ops] == ["xformOp:transform"]
+    assert [p.GetName() for p in stage.GetPseudoRoot().GetChildren()] == ["Fire"]
 
 
 @pytest.mark.parametrize("extra, message", [

@@ -5,12 +5,18 @@ object). :class:`MergedWriter` writes the frames of :class:`~silkflame_warp.io.u
 flames that share a material in one mesh::
 
     /Flames                      Xform, the default prim (over a shot: /Fire, a Scope)
-        merged_flame_texture_3   Mesh of every flame of texture 3 (one per material: per texture used,
-                                 or merged_cloth when texturing is off); translate op (double) = the
-                                 mesh's origin, the mean of its flames' offsets; points in world space
-                                 relative to that origin, sampled every frame
-        light_0 .. light_7       SphereLight: the representative lights (unless lights are off)
+        merged_flame_texture_3_flame_0002
+                                 Mesh of every flame of texture 3 (one per material: per texture used,
+                                 or merged_cloth_... when texturing is off), named after its material and
+                                 its first flame; translate op (double) = the mesh's origin, the mean of
+                                 its flames' offsets; points in world space relative to that origin,
+                                 sampled every frame
+        light_flame_0000 ...     SphereLight: the representative lights (unless lights are off), named
+                                 after the first flame of each
         ground, Colliders, Looks as in the per-flame export (Looks: the same materials)
+
+The first flame's name keeps the names of two files of different flames apart (a farm's shards, each
+merged, compose into one stage of all the meshes and lights).
 
 - **Points.** The mesh's points are its flames' points one flame after another, in the order of
   ``customData["silkflame:flames"]`` (the flames' names), each flame's in the order of the cloth grid.
@@ -155,10 +161,11 @@ class MergedWriter(FrameWriter):
         for flame, material in enumerate(materials):
             by_material.setdefault(str(material.GetPath()), []).append(flame)
         for path, flames in by_material.items():
-            self._define_mesh(stage, root.AppendChild(f"merged_{Sdf.Path(path).name}"), np.array(flames),
+            name = f"merged_{Sdf.Path(path).name}_{self._names[flames[0]]}"
+            self._define_mesh(stage, root.AppendChild(name), np.array(flames),
                               UsdShade.Material(stage.GetPrimAtPath(path)))
         if self._lights is not None:
-            self._lights.define(stage, root)
+            self._lights.define(stage, root, self._names)
         self._colliders.define(stage, root.AppendChild("Colliders"))
         if ground:
             define_ground(stage, root.AppendChild("ground"), looks.AppendChild("ground"), self._topology,
@@ -287,9 +294,10 @@ class _Lights:
                                 + [LIGHT_TOLERANCE["color"]] * 3)
         self._attrs: list[tuple[Sdf.Path, Sdf.Path, Sdf.Path]] = []
 
-    def define(self, stage: Usd.Stage, root: Sdf.Path) -> None:
+    def define(self, stage: Usd.Stage, root: Sdf.Path, names: list[str]) -> None:
         for g in range(self._n):
-            light = UsdLux.SphereLight.Define(stage, root.AppendChild(f"light_{g}"))
+            first = names[int(np.flatnonzero(self._group == g)[0])]
+            light = UsdLux.SphereLight.Define(stage, root.AppendChild(f"light_{first}"))
             light.CreateRadiusAttr(self._radius)
             translate = light.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
             self._attrs.append((translate.GetAttr().GetPath(), light.CreateIntensityAttr().GetPath(),

@@ -101,7 +101,7 @@ class ShotWriter(FrameWriter):
         self._names = list(names) if names is not None else flame_names(0, len(offsets))
         self._parents = placements(shot, self._names) if over else None
         self._axes = _axes(shot) if shot is not None else ("Y", 1.0)
-        self._given = 0
+        self._given, self._poses = 0, None
         self._open()
         try:
             self._writer = self._data_writer(topology, offsets, dataclasses.replace(look, ground=False) if over

@@ -59,7 +59,8 @@ class UsdOutput:
         and timed, for the line that says it was written; nothing for the plain export."""
         if self.plain(scene):
             return ""
-        what = ["over the shot" if self.over else "stand-alone"] + (["merged"] if self.merge_of(scene) else [])
+        over = "over the shot" if scene.shot is not None else "a layer of /Fire alone"
+        what = [over if self.over else "stand-alone"] + (["merged"] if self.merge_of(scene) else [])
         if self.rate_of(scene) == "shot":
             what.append(f"at the shot's {scene.shot.time_codes_per_second:g} time codes a second")
         else:
@@ -117,7 +118,7 @@ def shot_writer(path: Path, sim: Simulator, usd: UsdOutput | None, *, clip_frame
     suffix = path.suffix.lower()
     if usd is None and not (scene.merge and suffix in USD_SUFFIXES):
         return None
-    usd = usd or UsdOutput()
+    usd = usd or UsdOutput(rate="sim")  # merged by the scene alone: timed as the plain file is
     check_usd_output(usd, scene, suffix, clip_frames)
     if suffix not in USD_SUFFIXES or usd.plain(scene):
         return None
