@@ -13,7 +13,7 @@ Every curve of every flame lives in one :class:`Curves` table: a flame's curves 
 table, each curve drives one :data:`SLOTS` entry (a parameter, or the motion's path or rotation) and
 has a range of keys. Flames that share a curve share its keys. :func:`directed_step` gives what a flame
 steps with: its parameters at the step's middle (its constants, with its curves' values where it has
-curves) and its pose at the step's end (:func:`base_pose`). The step variants call it every step; the
+curves) and its pose at the step's end. The step variants call it every step; the
 reference variant has :func:`apply_control` write the same into the control's arrays before each step,
 so that its other kernels read them as they read constants.
 """
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from .integrate import Flame, FlameInputs
+from .integrate import Flame, FlameInputs, load_flame
 
 SLOTS = ("stiffness", "shear_stiffness", "flexion_stiffness", "rest_length", "damping", "mass", "buoyancy", "wind",
          "wind_on", "wind_off", "phase", "drag", "air", "friction", "heat_base", "heat_rise", "cooling",
@@ -131,8 +131,9 @@ def with_slot(me: Flame, slot: int, value: wp.vec3d) -> Flame:
 def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: wp.float64):
     """What flame ``flame`` steps with in step ``step`` of ``dt`` seconds: ``(parameters, path, rotation)``,
     its parameters at the step's middle (its ``constants``, from :func:`~.integrate.load_flame`, where it has
-    a curve that curve's value) and its base's pose at the step's end (as :func:`base_pose`), each curve
-    evaluated once."""
+    a curve that curve's value) and its base's pose at the step's end: the motion's translation from the
+    flame's offset (float64, metres) and the base's rotation (its motion's, after its rest orientation),
+    each curve evaluated once."""
     me = constants
     path = wp.vec3d(0.0)
     turn = wp.quat_identity()
@@ -148,22 +149,6 @@ def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: w
         elif slot <= 12:
             me = with_slot(me, slot, curve_value(c, j, middle))
     return me, path, turn * c.orient[flame]
-
-
-@wp.func
-def base_pose(c: Curves, flame: int, t: wp.float64):
-    """Flame ``flame``'s base at time ``t``: ``(path, rotation)``, the motion's translation from the
-    flame's offset (float64, metres) and the base's rotation (its motion's, after its rest orientation)."""
-    path = wp.vec3d(0.0)
-    turn = wp.quat_identity()
-    curves = c.flame_range[flame]
-    for j in range(curves[0], curves[0] + curves[1]):
-        slot = c.slot[j]
-        if slot == PATH_SLOT:
-            path = curve_value(c, j, t)
-        elif slot == ROTATE_SLOT:
-            turn = euler_quat(wp.vec3(curve_value(c, j, t)))
-    return path, turn * c.orient[flame]
 
 
 @wp.kernel
@@ -195,7 +180,6 @@ def apply_control(
     """
     flame = wp.tid()
     step = clock_in[0]
-    t1 = wp.float64(step + wp.int64(1)) * dt
     tm = (wp.float64(step) + wp.float64(0.5)) * dt
     curves = curves_in.flame_range[flame]
     for j in range(curves[0], curves[0] + curves[1]):
@@ -239,7 +223,7 @@ def apply_control(
             cooling_height_out[flame] = x
         elif slot == 18:
             heat_gain_out[flame] = x
-    path, turn = base_pose(curves_in, flame, t1)
+    _, path, turn = directed_step(load_flame(flames_out, flame), curves_in, flame, step, dt)
     end = offsets[flame] + path
     shift_out[flame] = wp.vec3(end - base_out[flame])
     turn_out[flame] = turn
