@@ -147,24 +147,20 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the environment
     raise ImportError("writing USD needs the USD Python bindings: pip install usd-core") from exc
 
-from ..core.look import GROUND_ALBEDO, Look, heat_opacity, heat_tint, reference_speed
+from ..core.look import GROUND_ALBEDO, Look
 from ..core.params import ParamError, check_real
 from ..core.topology import Topology
-from ..textures import N_FLAME_TEXTURES
 from .publish import (
     USD_SUFFIXES,
     FrameWriter,
     OutputError,
     StagingDir,
-    check_bases,
     check_output_path,
     output_errors,
     short_name,
 )
-from .usd_bases import Bases
 from .usd_clips import CLIP_SET, Clips
-from .usd_colliders import Colliders
-from .usd_lights import Lights
+from .usd_frames import Assets, Parts, Samples
 from .usd_looks import Looks
 
 __all__ = ["UsdWriter", "flame_names"]
@@ -233,26 +229,19 @@ class UsdWriter(FrameWriter):
             raise ParamError(f"look must be a silkflame_warp.Look, not {type(look).__name__}")
         self.path = check_output_path(path, USD_SUFFIXES, writable=False)  # the staging folder tells the rest
         self._offsets = _check_offsets(offsets)
-        n = len(self._offsets)
-        textures = _check_textures(look.textures, n)
-        self._names = _check_names(names, n)
+        self._names = _check_names(names, len(self._offsets))
         self._frame_dt = check_real("frame_dt", frame_dt, 0.0, lower_open=True, unit="seconds")
         self._clips = Clips(clip_frames, clip_set, self._frame_dt)
-        self._topology = topology
-        speed_ref = reference_speed(topology.cloth)  # s_ref of sequencing and the lights, m/s
-        self._looks = Looks(textures, look.textured, look.sequencing, look.sequence_encoding, self._frame_dt,
-                            speed_ref)
+        self._topology, self._look = topology, look
+        self._parts = Parts.build(look, topology, self._offsets, self._frame_dt, moving)
+        self._looks, self._lights, self._bases = self._parts.looks, self._parts.lights, self._parts.bases
+        self._colliders, self._heat_base = self._parts.colliders, self._parts.heat_base
         self._ground = bool(look.ground)
-        intensity = check_real("light_intensity", look.light_intensity, 0.0)
-        self._lights = Lights(textures, intensity, topology.cloth, speed_ref) if look.lights else None
-        self._heat_base = None if look.heat_base is None else _check_heat_base(look.heat_base, n)
-        self._colliders = Colliders(look.colliders)
-        self._bases = Bases(self._offsets, moving, self._frame_dt)
         self._n_frames = 0
         self._saved = False
-        self._previous: np.ndarray | None = None
         self._animated: list[dict[str, Sdf.Path]] = []  # per flame: its time-sampled attributes by name
         self._open()
+        self._begin()
 
     def _open(self) -> None:
         """Make the staging folder and build the stage in it (the textures copied, nothing sampled)."""
@@ -264,16 +253,27 @@ class UsdWriter(FrameWriter):
             raise ParamError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         try:
             self._layer_name = f"{self.path.stem}.usdc" if usdz else self.path.name
-            self._assets = "" if usdz else f"{assets}/{self._staging.export_id}"
+            self._asset = Assets(self._staging.path, "" if usdz else f"{assets}/{self._staging.export_id}")
             with output_errors(self.path, "writing the textures"):
                 self._stage = self._create_stage()
         except BaseException:
             self._staging.discard()
             raise
+        self._declared = self._declare(self._animated, self._colliders.attrs, self._bases.paths)
+
+    def _declare(self, animated: list[dict[str, Sdf.Path]], colliders: list[dict[str, Sdf.Path]],
+                 bases: list[Sdf.Path]) -> list[tuple[Sdf.Path, Sdf.ValueTypeName]]:
+        """The time-sampled attributes of flames' ``animated``, ``colliders`` and ``bases`` ops, each with its
+        value type: what value clips declare."""
         root = self._stage.GetRootLayer()
-        sampled = [attr for attrs in [*self._animated, *self._colliders.attrs] for attr in attrs.values()]
-        self._declared = [(attr, root.GetAttributeAtPath(attr).typeName)  # what every value clip declares
-                          for attr in [*sampled, *self._bases.paths]]
+        sampled = [attr for attrs in [*animated, *colliders] for attr in attrs.values()]
+        return [(attr, root.GetAttributeAtPath(attr).typeName) for attr in [*sampled, *bases]]
+
+    def _begin(self) -> None:
+        """Get ready for the first frame: here, one :class:`Samples` for every flame."""
+        self._samples = Samples(self.path, self._topology.n_points, self._parts, frame_dt=self._frame_dt,
+                                clips=self._clips, animated=self._animated, declared=self._declared,
+                                assets=self._asset, main=self._stage.GetRootLayer())
 
     # ----------------------------------------------------------------------------- public API
 
@@ -305,29 +305,7 @@ class UsdWriter(FrameWriter):
         """
         if self._stage is None:
             raise RuntimeError("UsdWriter.write() after close() or abort()")
-        shape = (len(self._offsets), self._topology.n_points, 3)
-        positions = _check_frame("positions", positions, shape)
-        poses = check_bases(bases, shape[0], self._bases.moving)
-        if velocities is not None:
-            velocities = self._bases.local_velocities(_check_frame("velocities", velocities, shape), positions, poses)
-        heat = self._heat_fractions(temperatures, shape[:2])
-        geometry = self._colliders.check_frame(colliders)
-        frame = self._n_frames
-        if self._clips.starts_at(frame):
-            with output_errors(self.path, "saving a value clip"):
-                if self._lights and self._clips.layer is not None:
-                    self._lights.finish(self._clips.layer, self._animated)
-                self._clips.start(frame, self._asset, self._declared)
-        layer = self._layer()
-        speed = self._mean_speed(positions, velocities) if self._looks.sequencing or self._lights else None
-        with Sdf.ChangeBlock():
-            self._write_meshes(layer, frame, positions, velocities, heat)
-            self._bases.write(layer, frame, poses)
-            if self._looks.sequencing:
-                self._looks.write(layer, frame, self._animated, speed)
-            self._colliders.write(layer, frame, geometry)
-            if self._lights:
-                self._lights.write(layer, frame, self._animated, positions, speed, heat)
+        self._samples.write(positions, velocities, temperatures=temperatures, colliders=colliders, bases=bases)
         self._n_frames += 1
 
     def close(self) -> Path:
@@ -345,10 +323,7 @@ class UsdWriter(FrameWriter):
         try:
             with output_errors(self.path, "saving the stage"):
                 self._stage.SetEndTimeCode(max(self._n_frames - 1, 0))
-                if self._lights:
-                    self._lights.finish(self._layer(), self._animated)
-                if self._clips.frames:
-                    self._clips.finish(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset, self._declared)
+                self._finish_samples()
                 self._stage.Save()
             self._stage = None
             if self.path.suffix.lower() == ".usdz":
@@ -372,12 +347,13 @@ class UsdWriter(FrameWriter):
         self._clips.layer = None
         self._staging.discard()
 
-    # ------------------------------------------------------------------------- stage building
+    def _finish_samples(self) -> None:
+        """Write the last samples and tie the clips, if any, to the stage."""
+        self._samples.finish()
+        if self._clips.frames:
+            self._clips.compose(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset)
 
-    def _asset(self, *parts: str) -> tuple[Path, str]:
-        """Staging path and layer-relative asset path of a file under the assets folder."""
-        rel = "/".join(p for p in (self._assets, *parts) if p)
-        return self._staging.path / rel, f"./{rel}"
+    # ------------------------------------------------------------------------- stage building
 
     def _create_stage(self) -> Usd.Stage:
         stage = Usd.Stage.CreateNew(str(self._staging.path / self._layer_name))
@@ -388,7 +364,7 @@ class UsdWriter(FrameWriter):
         stage.SetFramesPerSecond(fps)
         stage.SetStartTimeCode(0)
         stage.SetEndTimeCode(0)
-        if self._assets:
+        if self._asset.prefix:
             stage.GetRootLayer().customLayerData = {EXPORT_KEY: self._staging.export_id}
         root = UsdGeom.Xform.Define(stage, ROOT)
         stage.SetDefaultPrim(root.GetPrim())
@@ -453,50 +429,6 @@ class UsdWriter(FrameWriter):
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
 
-    # ------------------------------------------------------------------------------ per frame
-
-    def _layer(self) -> Sdf.Layer:
-        """The layer that takes this frame's samples: the clip layer, else the main layer."""
-        return self._clips.layer if self._clips.layer is not None else self._stage.GetRootLayer()
-
-    def _heat_fractions(self, temperatures: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
-        """``(n_flames, n_points)`` temperatures over each flame's base temperature (None without heat)."""
-        if self._heat_base is None:
-            return None
-        if temperatures is None:
-            raise ParamError("temperatures: this writer has heat (heat_base), so every frame needs them")
-        temperatures = np.asarray(temperatures, dtype=np.float64)
-        if temperatures.shape != shape:
-            raise ParamError(f"temperatures has shape {temperatures.shape}: must be {shape} (n_flames, n_points)")
-        return temperatures / self._heat_base[:, None]
-
-    def _write_meshes(self, layer: Sdf.Layer, frame: int, positions: np.ndarray, velocities: np.ndarray | None,
-                      heat: np.ndarray | None) -> None:
-        """Sample every mesh's points, extent, velocities (if given) and heat primvars (with heat)."""
-        by_axis = np.ascontiguousarray(positions.transpose(0, 2, 1))  # (n, 3, n_points): fast to reduce
-        extents = np.stack([by_axis.min(axis=2), by_axis.max(axis=2)], axis=1)  # (n, 2, 3)
-        if heat is not None:
-            tint = heat_tint(heat).astype(np.float32)
-            alpha = heat_opacity(heat).astype(np.float32)
-        for i, attrs in enumerate(self._animated):
-            layer.SetTimeSample(attrs["points"], frame, Vt.Vec3fArray.FromNumpy(positions[i]))
-            layer.SetTimeSample(attrs["extent"], frame, Vt.Vec3fArray.FromNumpy(extents[i]))
-            if velocities is not None:
-                layer.SetTimeSample(attrs["velocities"], frame, Vt.Vec3fArray.FromNumpy(velocities[i]))
-            if heat is not None:
-                layer.SetTimeSample(attrs["displayColor"], frame, Vt.Vec3fArray.FromNumpy(tint[i]))
-                layer.SetTimeSample(attrs["displayOpacity"], frame, Vt.FloatArray.FromNumpy(alpha[i]))
-
-    def _mean_speed(self, positions: np.ndarray, velocities: np.ndarray | None) -> np.ndarray:
-        """``(n_flames,)`` mean point speed this frame, m/s (0 on a first frame without velocities)."""
-        previous, self._previous = self._previous, positions.copy()
-        if velocities is None:
-            if previous is None:
-                return np.zeros(len(positions))
-            velocities = (positions - previous) / self._frame_dt
-        v = np.ascontiguousarray(velocities.transpose(0, 2, 1), dtype=np.float64)  # (n, 3, n_points): fast to reduce
-        return np.sqrt((v * v).sum(axis=1)).mean(axis=1)
-
 
 def _export_ids(path: Path) -> set[str] | None:
     """The asset folders the file at ``path`` refers to: an empty set without a file, None if unknown."""
@@ -524,14 +456,6 @@ def _check_offsets(offsets: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _check_textures(textures: np.ndarray, n: int) -> np.ndarray:
-    arr = np.asarray(textures)
-    if arr.shape != (n,) or not np.issubdtype(arr.dtype, np.integer) \
-            or arr.min() < 0 or arr.max() >= N_FLAME_TEXTURES:
-        raise ParamError(f"textures: must be {n} integers in 0..{N_FLAME_TEXTURES - 1}, one per flame")
-    return arr.astype(np.int64)
-
-
 def _check_names(names: list[str] | None, n: int) -> list[str]:
     if names is None:
         return flame_names(0, n)
@@ -547,19 +471,3 @@ def _check_names(names: list[str] | None, n: int) -> list[str]:
             f"not {', '.join(map(repr, reserved))}; none another's name + {LIGHT_SUFFIX!r}){got}"
         )
     return names
-
-
-def _check_heat_base(heat_base: np.ndarray, n: int) -> np.ndarray:
-    arr = np.asarray(heat_base, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,) or not (np.isfinite(arr) & (arr > 0)).all():
-        raise ParamError(f"heat_base: must be a number > 0 or {n} of them, one per flame")
-    return arr
-
-
-def _check_frame(name: str, value: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.shape != shape:
-        raise ParamError(f"{name} has shape {arr.shape}: must be {shape} (n_flames, n_points, 3)")
-    return np.ascontiguousarray(arr, dtype=np.float32)

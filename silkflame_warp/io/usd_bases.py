@@ -25,21 +25,25 @@ class Bases:
         offsets: ``(n_flames, 3)`` world position of each flame's base at rest, metres.
         moving: Whether the bases move or turn: the ops are then sampled from every frame's poses.
         frame_dt: Seconds between frames.
+        ops: Per flame, the ``(translate, orient)`` attributes of its sampled ops, as another
+            :class:`Bases` defined them (its :attr:`ops`); default: none until :meth:`define`.
 
     Attributes:
         moving: As given.
+        ops: Per flame, the ``(translate, orient)`` attributes of its sampled ops: its mesh's, then its light's.
         paths: Every sampled op's attribute (after :meth:`define`; none for still flames).
     """
 
-    def __init__(self, offsets: np.ndarray, moving: bool, frame_dt: float) -> None:
+    def __init__(self, offsets: np.ndarray, moving: bool, frame_dt: float,
+                 ops: list[list[tuple[Sdf.Path, Sdf.Path]]] | None = None) -> None:
         self._offsets, self.moving, self._frame_dt = offsets, bool(moving), frame_dt
-        self._ops: list[list[tuple[Sdf.Path, Sdf.Path]]] = [[] for _ in offsets]  # per flame: (translate, orient)
+        self.ops: list[list[tuple[Sdf.Path, Sdf.Path]]] = ops if ops is not None else [[] for _ in offsets]
         self._previous: tuple[np.ndarray, np.ndarray] | None = None  # the last poses written
 
     @property
     def paths(self) -> list[Sdf.Path]:
         """Every sampled op's attribute, flame by flame."""
-        return [path for ops in self._ops for pair in ops for path in pair]
+        return [path for ops in self.ops for pair in ops for path in pair]
 
     def define(self, xformable: UsdGeom.Xformable, index: int) -> None:
         """Add flame ``index``'s base ops to ``xformable`` (its mesh, its light), ahead of any other op."""
@@ -51,7 +55,7 @@ class Bases:
         # so its rounding moves them by well under a micrometre wherever the (double) translate puts
         # them; and quatf is the orient type DCC importers and USD's own common xform API use.
         orient = xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
-        self._ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
+        self.ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
 
     def local_velocities(self, velocities: np.ndarray, positions: np.ndarray,
                          poses: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
@@ -84,7 +88,7 @@ class Bases:
             return
         self._previous = poses
         translation, rotation = poses
-        for ops, (x, y, z), (qx, qy, qz, qw) in zip(self._ops, translation.tolist(), rotation.tolist()):
+        for ops, (x, y, z), (qx, qy, qz, qw) in zip(self.ops, translation.tolist(), rotation.tolist()):
             position, turn = Gf.Vec3d(x, y, z), Gf.Quatf(qw, qx, qy, qz)
             for translate, orient in ops:
                 layer.SetTimeSample(translate, frame, position)

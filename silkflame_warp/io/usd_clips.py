@@ -11,7 +11,7 @@ from pxr import Gf, Sdf, Usd, Vt
 
 from ..core.params import ParamError, check_int
 
-__all__ = ["CLIP_SET", "Clips"]
+__all__ = ["CLIP_SET", "Clips", "keep_defaults", "new_layer"]
 
 CLIP_SET = "silkflame"
 """The default value-clip set's name."""
@@ -24,22 +24,27 @@ class Clips:
         frames: Frames per clip, >= 1; None keeps every sample in the main layer.
         clip_set: The clip set's name, a USD identifier.
         frame_dt: Seconds per frame.
+        folder: The clips' folder under the export's assets (``clips``; a job of a parallel export
+            has its own).
 
     Attributes:
         frames: Frames per clip, or None.
+        clip_set: The clip set's name.
+        folder: As given.
         layer: The clip layer taking samples now, or None.
+        starts: The first frame of every clip started, in order.
 
     Raises:
         ParamError: A bad ``frames`` or ``clip_set``.
     """
 
-    def __init__(self, frames: int | None, clip_set: str, frame_dt: float) -> None:
+    def __init__(self, frames: int | None, clip_set: str, frame_dt: float, folder: str = "clips") -> None:
         self.frames = None if frames is None else check_int("clip_frames", frames, 1)
         if not isinstance(clip_set, str) or not Sdf.Path.IsValidIdentifier(clip_set):
             raise ParamError(f"clip_set = {clip_set!r}: must be a USD identifier (letters, digits, _)")
-        self._set, self._frame_dt = clip_set, frame_dt
+        self.clip_set, self.folder, self._frame_dt = clip_set, folder, frame_dt
         self.layer: Sdf.Layer | None = None
-        self._starts: list[int] = []
+        self.starts: list[int] = []
 
     def starts_at(self, frame: int) -> bool:
         """Whether a new clip starts at ``frame``."""
@@ -55,10 +60,9 @@ class Clips:
             attributes: Every time-sampled attribute, with its value type, as the clips declare them.
         """
         self.save()
-        dest, _ = asset("clips", f"clip_{len(self._starts):04d}.usdc")
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        self.layer = self._new_layer(dest, attributes)
-        self._starts.append(frame)
+        dest, _ = asset(self.folder, f"clip_{len(self.starts):04d}.usdc")
+        self.layer = new_layer(dest, attributes, self._frame_dt)
+        self.starts.append(frame)
 
     def save(self) -> None:
         """Save the clip taking samples, if any, and release it."""
@@ -66,31 +70,59 @@ class Clips:
             self.layer.Save()
             self.layer = None
 
-    def finish(self, prim: Usd.Prim, n_frames: int, asset: Callable[..., tuple[Path, str]],
-               attributes: list[tuple[Sdf.Path, object]]) -> None:
-        """Save the last clip, write the manifest and set the clip metadata on ``prim``, whose
-        descendants the clips hold (clip times equal stage times)."""
+    def close(self, asset: Callable[..., tuple[Path, str]], attributes: list[tuple[Sdf.Path, object]]) -> None:
+        """Save the last clip and write the manifest: ``attributes``, those the clips hold samples of."""
         self.save()
-        if not self._starts:
-            return
-        manifest, manifest_asset = asset("clips", "manifest.usda")
-        self._new_layer(manifest, attributes).Save()
-        clips = Usd.ClipsAPI(prim)
-        clips.SetClipPrimPath(str(prim.GetPath()), self._set)
-        assets = [asset("clips", f"clip_{i:04d}.usdc")[1] for i in range(len(self._starts))]
-        clips.SetClipAssetPaths([Sdf.AssetPath(a) for a in assets], self._set)
-        active = [Gf.Vec2d(start, i) for i, start in enumerate(self._starts)]
-        clips.SetClipActive(Vt.Vec2dArray(active), self._set)
-        times = sorted({*self._starts, n_frames - 1})
-        clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(t, t) for t in times]), self._set)
-        clips.SetClipManifestAssetPath(Sdf.AssetPath(manifest_asset), self._set)
+        if self.starts:
+            new_layer(asset(self.folder, "manifest.usda")[0], attributes, self._frame_dt).Save()
 
-    def _new_layer(self, path: Path, attributes: list[tuple[Sdf.Path, object]]) -> Sdf.Layer:
-        """A new layer at ``path`` declaring every time-sampled attribute, with no values."""
-        layer = Sdf.Layer.CreateNew(str(path))
-        layer.timeCodesPerSecond = layer.framesPerSecond = 1.0 / self._frame_dt
-        with Sdf.ChangeBlock():
-            for attr, value_type in attributes:
-                prim = Sdf.CreatePrimInLayer(layer, attr.GetPrimPath())
-                Sdf.AttributeSpec(prim, attr.name, value_type)
-        return layer
+    def compose(self, prim: Usd.Prim, n_frames: int, asset: Callable[..., tuple[Path, str]]) -> None:
+        """Set the clip metadata on ``prim``, whose descendants the clips hold (clip times equal stage
+        times), once the clips are closed (:meth:`close`)."""
+        if not self.starts:
+            return
+        clips = Usd.ClipsAPI(prim)
+        clips.SetClipPrimPath(str(prim.GetPath()), self.clip_set)
+        assets = [asset(self.folder, f"clip_{i:04d}.usdc")[1] for i in range(len(self.starts))]
+        clips.SetClipAssetPaths([Sdf.AssetPath(a) for a in assets], self.clip_set)
+        active = [Gf.Vec2d(start, i) for i, start in enumerate(self.starts)]
+        clips.SetClipActive(Vt.Vec2dArray(active), self.clip_set)
+        times = sorted({*self.starts, n_frames - 1})
+        clips.SetClipTimes(Vt.Vec2dArray([Gf.Vec2d(t, t) for t in times]), self.clip_set)
+        clips.SetClipManifestAssetPath(Sdf.AssetPath(asset(self.folder, "manifest.usda")[1]), self.clip_set)
+
+
+def new_layer(path: Path, attributes: list[tuple[Sdf.Path, object]], frame_dt: float) -> Sdf.Layer:
+    """A new layer at ``path`` (its folder made) declaring every attribute of ``attributes``, with no values,
+    at the export's time codes per second."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    layer = Sdf.Layer.CreateNew(str(path))
+    layer.timeCodesPerSecond = layer.framesPerSecond = 1.0 / frame_dt
+    with Sdf.ChangeBlock():
+        for attr, value_type in attributes:
+            prim = Sdf.CreatePrimInLayer(layer, attr.GetPrimPath())
+            Sdf.AttributeSpec(prim, attr.name, value_type)
+    return layer
+
+
+def keep_defaults(root: Sdf.Layer, attributes: list[tuple[Sdf.Path, object]], asset: Callable[..., tuple[Path, str]],
+                  frame_dt: float) -> None:
+    """Move the default values of clip-sampled ``attributes`` out of ``root``, the layer holding the clip
+    metadata, into a sublayer of it, ``clips/defaults.usdc``.
+
+    A default in the layer that holds the clip metadata would hide the clips' samples at every time; in
+    a weaker layer it is what a read without a time gives, and the samples win at every time, as they
+    do when both are in one layer without clips. Nothing is written when no attribute has a default.
+    """
+    moved = [(attr, kind, root.GetAttributeAtPath(attr)) for attr, kind in attributes]
+    moved = [(attr, kind, spec) for attr, kind, spec in moved if spec is not None and spec.HasDefaultValue()]
+    if not moved:
+        return
+    dest, relative = asset("clips", "defaults.usdc")
+    layer = new_layer(dest, [(attr, kind) for attr, kind, _ in moved], frame_dt)
+    with Sdf.ChangeBlock():
+        for attr, _, spec in moved:
+            layer.GetAttributeAtPath(attr).default = spec.default
+            spec.ClearDefaultValue()
+    layer.Save()
+    root.subLayerPaths.append(relative)

@@ -14,7 +14,10 @@ from ..core.look import flame_lights, light_radius, texture_colours
 from ..core.params import Cloth
 from .usd_keys import LinearKeys
 
-__all__ = ["LIGHT_TOLERANCE", "Lights"]
+__all__ = ["LIGHT_ATTRIBUTES", "LIGHT_TOLERANCE", "Lights"]
+
+LIGHT_ATTRIBUTES = ("light_translate", "intensity", "color")
+"""The names under which :meth:`Lights.define` gives a light's sampled attributes."""
 
 LIGHT_TOLERANCE = {"light_translate": 1e-3, "intensity": 1e-3, "color": 1e-3}
 """Largest error of a light's interpolated position (metres), intensity (a fraction of
@@ -48,14 +51,15 @@ class Lights:
         sampled, in the flame's own frame).
 
         Returns:
-            Its sampled attributes: ``light_translate``, ``intensity`` and ``color``.
+            Its sampled attributes by name (:data:`LIGHT_ATTRIBUTES`): ``light_translate``, ``intensity`` and
+            ``color``.
         """
         light = UsdLux.SphereLight.Define(stage, path)
         place(light)
         light.CreateRadiusAttr(self._radius)
         centroid = light.AddTranslateOp(UsdGeom.XformOp.PrecisionFloat, "centroid")
-        return {"light_translate": centroid.GetAttr().GetPath(), "intensity": light.CreateIntensityAttr().GetPath(),
-                "color": light.CreateColorAttr().GetPath()}
+        attributes = (centroid.GetAttr(), light.CreateIntensityAttr(), light.CreateColorAttr())
+        return {name: attr.GetPath() for name, attr in zip(LIGHT_ATTRIBUTES, attributes)}
 
     def write(self, layer: Sdf.Layer, frame: int, animated: list[dict[str, Sdf.Path]], positions: np.ndarray,
               speed: np.ndarray, heat: np.ndarray | None) -> None:

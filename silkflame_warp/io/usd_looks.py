@@ -65,7 +65,7 @@ class Looks:
         if self.sequencing:
             file = self._write_atlas(asset)
             materials = [self._define_material(stage, looks.AppendChild(name), file) for name in names]
-            self._cell_st = self._atlas.cell_st(uvs) if self.encoding == "st" else None
+            self.use_atlas(self._atlas, uvs)
             return materials
         if self.textured:
             used = {k: self._define_material(stage, looks.AppendChild(f"flame_texture_{k}"),
@@ -74,6 +74,17 @@ class Looks:
             return [used[k] for k in self.textures.tolist()]
         cloth = self._define_material(stage, looks.AppendChild("cloth"), _copy_texture(asset, cloth_texture_path()))
         return [cloth] * len(names)
+
+    @property
+    def atlas(self) -> Atlas | None:
+        """The sequencing atlas's cells (after :meth:`define`; None without sequencing)."""
+        return self._atlas
+
+    def use_atlas(self, atlas: Atlas, uvs: np.ndarray) -> None:
+        """Sample the cells of ``atlas`` (another :class:`Looks`'s, which wrote it): for the frames of a
+        part of an export's flames."""
+        self._atlas = atlas
+        self._cell_st = atlas.cell_st(uvs) if self.encoding == "st" else None
 
     def st(self, uvs: np.ndarray, texture: int) -> Vt.Vec2fArray:
         """A flame's ``primvars:st`` value: the cloth's UVs, or with encoding ``"st"`` its first cell's."""
