@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +102,50 @@ def usd_flames():
         return found
 
     return flames
+
+
+def _usd_values(path, times=None) -> dict:
+    """Every prim's type and every attribute's value at every time code (or at ``times``) of a USD file;
+    asset paths as the bytes of their files."""
+    from pxr import Sdf, Usd
+
+    stage = Usd.Stage.Open(str(path))
+    if times is None:
+        times = range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
+    out = {"meta": (stage.GetMetadata("upAxis"), stage.GetMetadata("metersPerUnit"), stage.GetTimeCodesPerSecond(),
+                    stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetDefaultPrim().GetPath()),
+           "prims": [], "values": {}}
+    for prim in stage.Traverse():
+        out["prims"].append((str(prim.GetPath()), str(prim.GetTypeName())))
+        for rel in prim.GetRelationships():
+            out["values"][str(rel.GetPath())] = [str(t) for t in rel.GetTargets()]
+        for attr in prim.GetAttributes():
+            for t in (times if attr.GetNumTimeSamples() else [Usd.TimeCode.Default()]):
+                value = attr.Get(t)
+                if isinstance(value, Sdf.AssetPath):
+                    value = Path(value.resolvedPath).read_bytes()
+                elif hasattr(value, "__len__") and not isinstance(value, str):
+                    value = np.array(value).tobytes()
+                else:
+                    value = repr(value)
+                out["values"][(str(attr.GetPath()), str(t))] = value
+    return out
+
+
+@pytest.fixture
+def same_usd():
+    """A function ``(path, reference, times=None)``: the two USD files read back alike: the same stage
+    metadata, prims (paths and types, in order), relationships, and every attribute's value (points bit for
+    bit) at every time code, or at ``times``, where it is sampled, else its default; asset paths by their
+    files' bytes."""
+    pytest.importorskip("pxr")
+
+    def same(path, reference, times=None):
+        a, b = _usd_values(path, times), _usd_values(reference, times)
+        assert a["meta"] == b["meta"]
+        assert a["prims"] == b["prims"]  # the same prim paths and types, in the same order
+        assert a["values"].keys() == b["values"].keys()
+        different = [k for k in b["values"] if a["values"][k] != b["values"][k]]
+        assert not different, different[:5]
+
+    return same

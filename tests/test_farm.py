@@ -192,41 +192,6 @@ def single(scene: sf.Scene, path: Path, **kwargs) -> Path:
     return simulate(sf.Simulator(scene, device="cpu"), scene.frames, out=path, **kwargs).path
 
 
-def stage_values(path: Path) -> dict:
-    """Every prim's type and every attribute's value at every time code; asset paths as file bytes."""
-    from pxr import Sdf, Usd
-
-    stage = Usd.Stage.Open(str(path))
-    times = range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
-    out = {"meta": (stage.GetMetadata("upAxis"), stage.GetMetadata("metersPerUnit"), stage.GetTimeCodesPerSecond(),
-                    stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetDefaultPrim().GetPath()),
-           "prims": [], "values": {}}
-    for prim in stage.Traverse():
-        out["prims"].append((str(prim.GetPath()), str(prim.GetTypeName())))
-        for rel in prim.GetRelationships():
-            out["values"][str(rel.GetPath())] = [str(t) for t in rel.GetTargets()]
-        for attr in prim.GetAttributes():
-            for t in (times if attr.GetNumTimeSamples() else [Usd.TimeCode.Default()]):
-                value = attr.Get(t)
-                if isinstance(value, Sdf.AssetPath):
-                    value = Path(value.resolvedPath).read_bytes()
-                elif hasattr(value, "__len__") and not isinstance(value, str):
-                    value = np.array(value).tobytes()
-                else:
-                    value = repr(value)
-                out["values"][(str(attr.GetPath()), str(t))] = value
-    return out
-
-
-def assert_same_stage(farmed: Path, reference: Path) -> None:
-    a, b = stage_values(farmed), stage_values(reference)
-    assert a["meta"] == b["meta"]
-    assert a["prims"] == b["prims"]  # the same prim paths and types, in the same order
-    assert a["values"].keys() == b["values"].keys()
-    different = [k for k in b["values"] if a["values"][k] != b["values"][k]]
-    assert not different, different[:5]
-
-
 def no_leftovers(folder: Path) -> None:
     hidden = [p.name for p in folder.iterdir() if p.name.startswith(".")]
     assert not hidden, hidden
@@ -255,7 +220,7 @@ def only_our_lines(done: subprocess.CompletedProcess) -> None:
 
 
 @pytest.mark.parametrize("suffix, clip_frames, extras", [(".usdc", None, False), (".usda", 4, True)])
-def test_usd_shards_compose_to_the_single_process_stage(nodes, tmp_path, suffix, clip_frames, extras,
+def test_usd_shards_compose_to_the_single_process_stage(same_usd, nodes, tmp_path, suffix, clip_frames, extras,
                                                          usd_problems):
     # extras: heat primvars, a moving collider in every shard, per-flame sequenced materials
     more = {"heat": True, "sequencing": True,
@@ -268,20 +233,21 @@ def test_usd_shards_compose_to_the_single_process_stage(nodes, tmp_path, suffix,
     assert all(s.status == "done" and s.attempts == 1 for s in report.shards)
     assert report.flame_frames_per_s > 0
     # every prim, attribute value (points bit for bit), binding and texture image of the single process
-    assert_same_stage(report.path, reference)
+    same_usd(report.path, reference)
     errors, _ = usd_problems(report.path)
     assert not errors
     no_leftovers(report.path.parent / f"farm{suffix}.shards")
 
 
 @pytest.mark.parametrize("suffix, clip_frames", [(".usdc", None), (".usda", 3)])
-def test_shards_come_back_through_ray_from_a_node_without_the_folder(nodes, unshared, tmp_path, suffix, clip_frames):
+def test_shards_come_back_through_ray_from_a_node_without_the_folder(same_usd, nodes, unshared, tmp_path, suffix,
+                                                                     clip_frames):
     scene = varied_scene(6, 8, heat=True)
     reference = single(scene, tmp_path / f"single{suffix}", clip_frames=clip_frames)
     report = sf.farm.run(scene, unshared / f"shot{suffix}", shards=2, workers=2, clip_frames=clip_frames)
     assert not report.in_place
     ran_on_both(report, nodes)
-    assert_same_stage(report.path, reference)  # textures and clips of the far node's shard included
+    same_usd(report.path, reference)  # textures and clips of the far node's shard included
     no_leftovers(unshared / f"shot{suffix}.shards")
 
 
@@ -303,7 +269,7 @@ def test_npz_shards_load_as_the_single_process_array(nodes, unshared, tmp_path):
     assert isinstance(mapped, np.memmap) and np.array_equal(mapped, positions)
 
 
-def test_shards_of_moving_flames_equal_the_single_process_run(nodes, tmp_path):
+def test_shards_of_moving_flames_equal_the_single_process_run(same_usd, nodes, tmp_path):
     """Carried, turning, oriented flames with drag: every shard writes its flames' base poses as the
     single process does, in USD (value clips) and in .npz."""
     motion = sf.Motion(path=[[0.0, 0, 0, 0], [0.08, 2.0, 1.0, -1.0]], rotate=[[0.0, 0, 0, 0], [0.08, 10.0, 120.0, 0.0]],
@@ -313,7 +279,7 @@ def test_shards_of_moving_flames_equal_the_single_process_run(nodes, tmp_path):
     reference = single(scene, tmp_path / "single.usda", clip_frames=3)
     report = sf.farm.run(scene, tmp_path / "farm.usda", shards=2, clip_frames=3)
     assert [(s.start, s.stop) for s in report.shards] == [(0, 2), (2, 5)]
-    assert_same_stage(report.path, reference)
+    same_usd(report.path, reference)
     reference = single(scene, tmp_path / "single.npz")
     report = sf.farm.run(scene, tmp_path / "farm.npz", shards=2)
     for name in ("positions", "base_translation", "base_rotation"):
@@ -343,18 +309,18 @@ def long_scene(tmp_path_factory):
     return scene, single(scene, tmp_path_factory.mktemp("single") / "single.usdc")
 
 
-def test_a_killed_worker_is_retried_and_the_stage_is_complete(nodes, tmp_path, long_scene):
+def test_a_killed_worker_is_retried_and_the_stage_is_complete(same_usd, nodes, tmp_path, long_scene):
     scene, reference = long_scene
     state = {}
     report = sf.farm.run(scene, tmp_path / "shot.usdc", shards=2, max_retries=2, progress=killer(state))
     assert "killed" in state, "no shard was seen mid-way"
     shard = report.shards[state["killed"]]
     assert shard.status == "done" and shard.attempts == 2 and shard.pids[0] == state["pid"]
-    assert_same_stage(report.path, reference)
+    same_usd(report.path, reference)
     no_leftovers(tmp_path / "shot.usdc.shards")
 
 
-def test_a_shard_out_of_retries_is_named_and_a_rerun_resumes(nodes, unshared, long_scene):
+def test_a_shard_out_of_retries_is_named_and_a_rerun_resumes(same_usd, nodes, unshared, long_scene):
     scene, reference = long_scene
     out = unshared / "shot.usdc"
     state = {}
@@ -372,7 +338,7 @@ def test_a_shard_out_of_retries_is_named_and_a_rerun_resumes(nodes, unshared, lo
 
     report = sf.farm.run(scene, out, shards=2)  # the driver's folder is the record, whichever node ran a shard
     assert [s.status for s in report.shards] == ["reused" if i != k else "done" for i in range(2)]
-    assert_same_stage(out, reference)
+    same_usd(out, reference)
 
 
 def test_a_changed_scene_reruns_only_the_changed_shards(nodes, unshared, tmp_path):
@@ -430,7 +396,7 @@ def progress_actor_pids(nodes) -> list[int]:
     return found
 
 
-def test_a_killed_progress_actor_neither_stops_the_run_nor_its_progress(nodes, tmp_path, long_scene):
+def test_a_killed_progress_actor_neither_stops_the_run_nor_its_progress(same_usd, nodes, tmp_path, long_scene):
     scene, reference = long_scene
     state = {"seen": []}
 
@@ -447,7 +413,7 @@ def test_a_killed_progress_actor_neither_stops_the_run_nor_its_progress(nodes, t
     assert all(s.status == "done" and s.attempts == 1 for s in report.shards)  # no shard was stopped
     after = state["seen"][state["at"]:]
     assert max(after[:-1], default=0) > state["seen"][state["at"] - 1]  # reports came again from the new actor
-    assert_same_stage(report.path, reference)
+    same_usd(report.path, reference)
 
 
 # ------------------------------------------------------------------------------------ sweeps
@@ -812,7 +778,7 @@ def test_a_signal_in_a_ray_call_raises_what_its_handler_raises(nodes):
         ray.cancel(ref, force=True)
 
 
-def test_a_killed_node_is_retried_elsewhere_and_ray_stays_quiet(nodes, tmp_path):
+def test_a_killed_node_is_retried_elsewhere_and_ray_stays_quiet(same_usd, nodes, tmp_path):
     """Last in the module: the second node is gone afterwards."""
     import ray
 
@@ -829,7 +795,7 @@ def test_a_killed_node_is_retried_elsewhere_and_ray_stays_quiet(nodes, tmp_path)
     only_our_lines(done)  # no raylet dump, no node-death notice
     assert "in 2 shards (2 ran, 0 reused)" in stdout
     scene = sf.Scene.load("variety")
-    assert_same_stage(out, single(dataclasses.replace(scene, frames=1600), tmp_path / "single.usdc"))
+    same_usd(out, single(dataclasses.replace(scene, frames=1600), tmp_path / "single.usdc"))
 
 
 GPU_FARM = """

@@ -278,6 +278,22 @@ def test_value_clips_read_back_across_boundaries(tmp_path, suffix):
 
 
 @pytest.mark.parametrize("encoding", ["st", "transform"])
+def test_value_clips_hide_nothing_the_main_layer_shows(tmp_path, same_usd, encoding):
+    """Clipped, a sequenced flame's cell is read at every frame (its default, what a read without a time
+    gives, too) and velocities never written have no samples, as in one layer (lights off: their keys are
+    cut at each clip)."""
+    written = {}
+    for name, clip_frames in (("plain", None), ("clipped", 3)):
+        path = tmp_path / f"{name}.usdc"
+        with open_usd(path, clip_frames=clip_frames, sequencing=True, sequence_encoding=encoding,
+                      lights=False) as writer:
+            for f in range(8):
+                writer.write(positions(f))
+        written[name] = path
+    same_usd(written["clipped"], written["plain"])
+
+
+@pytest.mark.parametrize("encoding", ["st", "transform"])
 def test_sequencing_follows_the_rule(tmp_path, encoding, usd_problems):
     dt = 0.05  # SEQUENCE_RATE * dt = 0.5: the atlas cell moves on every second frame
     rest = np.broadcast_to(TOPO.rest_points, positions(0).shape).astype(np.float32)

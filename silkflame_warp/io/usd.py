@@ -159,7 +159,7 @@ from .publish import (
     output_errors,
     short_name,
 )
-from .usd_clips import CLIP_SET, Clips
+from .usd_clips import CLIP_SET, Clips, keep_defaults
 from .usd_frames import Assets, Parts, Samples
 from .usd_looks import Looks
 
@@ -348,10 +348,11 @@ class UsdWriter(FrameWriter):
         self._staging.discard()
 
     def _finish_samples(self) -> None:
-        """Write the last samples and tie the clips, if any, to the stage."""
+        """Write the last samples and tie the clips, if any, to the stage (see :func:`keep_defaults`)."""
         self._samples.finish()
         if self._clips.frames:
             self._clips.compose(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset)
+            keep_defaults(self._stage.GetRootLayer(), self._samples.manifest, self._asset, self._frame_dt)
 
     # ------------------------------------------------------------------------- stage building
 

@@ -11,7 +11,7 @@ from pxr import Gf, Sdf, Usd, Vt
 
 from ..core.params import ParamError, check_int
 
-__all__ = ["CLIP_SET", "Clips", "keep_defaults", "new_layer"]
+__all__ = ["CLIP_SET", "Clips", "add_sublayer", "keep_defaults", "new_layer"]
 
 CLIP_SET = "silkflame"
 """The default value-clip set's name."""
@@ -45,6 +45,7 @@ class Clips:
         self.clip_set, self.folder, self._frame_dt = clip_set, folder, frame_dt
         self.layer: Sdf.Layer | None = None
         self.starts: list[int] = []
+        self._template: Sdf.Layer | None = None  # what every clip declares, copied into each new one
 
     def starts_at(self, frame: int) -> bool:
         """Whether a new clip starts at ``frame``."""
@@ -60,8 +61,12 @@ class Clips:
             attributes: Every time-sampled attribute, with its value type, as the clips declare them.
         """
         self.save()
+        if self._template is None:
+            self._template = _declare(Sdf.Layer.CreateAnonymous(), attributes, self._frame_dt)
         dest, _ = asset(self.folder, f"clip_{len(self.starts):04d}.usdc")
-        self.layer = new_layer(dest, attributes, self._frame_dt)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        self.layer = Sdf.Layer.CreateNew(str(dest))
+        self.layer.TransferContent(self._template)  # a copy in C++: several times faster than declaring anew
         self.starts.append(frame)
 
     def save(self) -> None:
@@ -96,7 +101,12 @@ def new_layer(path: Path, attributes: list[tuple[Sdf.Path, object]], frame_dt: f
     """A new layer at ``path`` (its folder made) declaring every attribute of ``attributes``, with no values,
     at the export's time codes per second."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    layer = Sdf.Layer.CreateNew(str(path))
+    return _declare(Sdf.Layer.CreateNew(str(path)), attributes, frame_dt)
+
+
+def _declare(layer: Sdf.Layer, attributes: list[tuple[Sdf.Path, object]], frame_dt: float) -> Sdf.Layer:
+    """``layer``, with every attribute of ``attributes`` declared (no values) and the export's time codes per
+    second."""
     layer.timeCodesPerSecond = layer.framesPerSecond = 1.0 / frame_dt
     with Sdf.ChangeBlock():
         for attr, value_type in attributes:
@@ -125,4 +135,14 @@ def keep_defaults(root: Sdf.Layer, attributes: list[tuple[Sdf.Path, object]], as
             layer.GetAttributeAtPath(attr).default = spec.default
             spec.ClearDefaultValue()
     layer.Save()
+    add_sublayer(root, relative, *{attr.GetPrimPath().GetParentPath() for attr, _, _ in moved})
+
+
+def add_sublayer(root: Sdf.Layer, relative: str, *parents: Sdf.Path) -> None:
+    """Sublayer the file at ``relative`` (a path from ``root``) under ``root``, keeping the order of the
+    children of ``parents`` (the parents of the sublayer's prims) as ``root`` gives it: composed, the names
+    a weaker layer holds would otherwise come first."""
+    for parent in parents:
+        spec = root.GetPrimAtPath(parent)
+        spec.nameChildrenOrder = list(spec.nameChildren.keys())
     root.subLayerPaths.append(relative)

@@ -111,12 +111,16 @@ class Samples:
         self._heat_base, self._frame_dt, self._clips, self._assets = parts.heat_base, frame_dt, clips, assets
         self._animated, self._declared, self._main, self._keys = animated, declared, main, keys
         self._previous: np.ndarray | None = None  # the last positions written
+        self._velocities = False  # whether any frame had velocities
         self.frames = 0
 
     @property
     def manifest(self) -> list[tuple[Sdf.Path, object]]:
-        """The attributes the clips' manifest declares: what they declare."""
-        return list(self._declared)
+        """The attributes the clips hold samples of: what they declare, less the velocities if no frame had them."""
+        if self._velocities:
+            return list(self._declared)
+        velocities = {attrs["velocities"] for attrs in self._animated}
+        return [(attr, kind) for attr, kind in self._declared if attr not in velocities]
 
     def write(self, positions: np.ndarray, velocities: np.ndarray | None = None, *,
               temperatures: np.ndarray | None = None, colliders=None, bases=None) -> None:
@@ -131,6 +135,7 @@ class Samples:
         if velocities is not None:
             velocities = self._bases.local_velocities(check_frame("velocities", velocities, self._shape),
                                                       positions, poses)
+            self._velocities = True
         heat = None if self._heat_base is None else \
             check_temperatures(temperatures, self._shape[:2]) / self._heat_base[:, None]
         geometry = self._colliders.check_frame(colliders)
