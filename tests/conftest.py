@@ -2,7 +2,6 @@
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,8 +105,8 @@ def usd_flames():
 
 def _usd_values(path, times=None) -> dict:
     """Every prim's type and every attribute's value at every time code (or at ``times``) of a USD file;
-    asset paths as the bytes of their files."""
-    from pxr import Sdf, Usd
+    asset paths as the bytes of their files (in a package too)."""
+    from pxr import Ar, Sdf, Usd
 
     stage = Usd.Stage.Open(str(path))
     if times is None:
@@ -122,8 +121,8 @@ def _usd_values(path, times=None) -> dict:
         for attr in prim.GetAttributes():
             for t in (times if attr.GetNumTimeSamples() else [Usd.TimeCode.Default()]):
                 value = attr.Get(t)
-                if isinstance(value, Sdf.AssetPath):
-                    value = Path(value.resolvedPath).read_bytes()
+                if isinstance(value, Sdf.AssetPath):  # a file, or a file in a package (.usdz)
+                    value = bytes(Ar.GetResolver().OpenAsset(Ar.ResolvedPath(value.resolvedPath)).GetBuffer())
                 elif hasattr(value, "__len__") and not isinstance(value, str):
                     value = np.array(value).tobytes()
                 else:

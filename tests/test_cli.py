@@ -98,6 +98,9 @@ def test_run_scene_file_without_output(silkflame, tmp_path):
         (["run", "torch", "--out", "x.usda", "--clip-frames", "0"], "--clip-frames 0: must be an integer >= 1"),
         (["run", "torch", "--out", "x.npz", "--clip-frames", "10"], "--clip-frames applies to USD output"),
         (["run", "torch", "--clip-frames", "10", "NO_OUT"], "--clip-frames applies to USD output"),
+        (["run", "torch", "--out", "x.usdc", "--jobs", "0"], "--jobs 0: must be an integer >= 1"),
+        (["run", "torch", "--out", "x.npz", "--jobs", "2"],
+         "--jobs applies to USD output (--out with .usda, .usdc, .usd, .usdz), not to --out x.npz"),
         (["run", "torch", "--velocities", "NO_OUT"], "--velocities applies to the frames written with --out"),
         (["run", "torch", "--out", "bad.toml/x.npz"], "--out bad.toml/x.npz: bad.toml is not a folder"),
         (["run", "torch", "--out", "x.npz", "--preview", "bad.toml/p.png"],
@@ -124,6 +127,18 @@ def test_errors_are_one_line_without_traceback(silkflame, tmp_path, args, messag
     assert "Traceback" not in result.stderr and "usage:" not in result.stderr
     assert result.stdout == ""  # validated before anything is announced
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]  # nothing written, not even a temp file
+
+
+def test_run_jobs_write_the_file_a_single_writer_writes(tmp_path, same_usd, capsys):
+    from silkflame_warp.app import cli
+
+    scene = tmp_path / "six.toml"
+    scene.write_text("frames = 12\n[layout]\nflames = 6\n[params]\nphase = { min = 0.0, max = 6.0 }\n")
+    for jobs in ("1", "2"):
+        assert cli.main(["run", str(scene), "--device", "cpu", "--out", str(tmp_path / f"{jobs}.usdc"),
+                         "--jobs", jobs]) == 0
+    same_usd(tmp_path / "2.usdc", tmp_path / "1.usdc")
+    assert capsys.readouterr().out.count("wrote ") == 2
 
 
 def test_run_writes_velocities_to_npz(silkflame, tmp_path):

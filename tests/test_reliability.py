@@ -29,10 +29,11 @@ SUBPROCESS_ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(
 FORMATS = [(".usdc", 4), (".usda", None), (".usd", 3), (".usdz", None), (".npz", None)]  # suffix, clip_frames
 
 
-def export(path, frames, clip_frames=None, flames=2):
-    """Simulate ``frames`` frames of a small scene into ``path``; returns the last local positions."""
+def export(path, frames, clip_frames=None, flames=2, **kwargs):
+    """Simulate ``frames`` frames of a small scene into ``path`` (``kwargs``: simulate's, e.g. ``jobs``);
+    returns the last local positions."""
     sim = Simulator(Scene.grid(flames), device="cpu")
-    simulate(sim, frames, out=path, clip_frames=clip_frames)
+    simulate(sim, frames, out=path, clip_frames=clip_frames, **kwargs)
     return sim.positions(local=True)
 
 
@@ -277,6 +278,123 @@ def test_a_full_disk_gives_one_line_and_keeps_the_previous_file(small_disk, tmp_
     assert len(err) == 1 and err[0].startswith(f"silkflame: error: cannot write {path}: ") and "No space" in err[0]
     assert path.read_bytes() == before
     assert [p.name for p in disk.iterdir() if p.name.startswith(".")] == []
+
+
+# ----------------------------------------------------------------- a parallel writer's jobs
+
+
+def shared_memory_blocks() -> set[str]:
+    """The shared-memory blocks that exist (Python's are named psm_*)."""
+    return {p.name for p in Path("/dev/shm").glob("psm_*")} if Path("/dev/shm").is_dir() else set()
+
+
+def no_jobs_left(pids) -> None:
+    """Every process of ``pids`` has ended (within a few seconds)."""
+    import time
+
+    deadline = time.monotonic() + 20
+    while (alive := [pid for pid in pids if _alive(pid)]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not alive, alive
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("k,mode", [(0, "raise"), (1, "signal")])
+def test_a_parallel_export_has_the_one_commit_point(tmp_path, k, mode):
+    """A fault before the asset folder's move keeps the old file; a signal after the main file's rename
+    keeps the new one; either way every job has ended and nothing is left but the file."""
+    import multiprocessing
+
+    path = tmp_path / "shot.usdc"
+    old_last = export(path, 6)
+    blocks = shared_memory_blocks()
+    with pytest.raises(Fault if mode == "raise" else KeyboardInterrupt), fault_at(k, mode):
+        export(path, 9, jobs=2)
+    if mode == "raise":
+        check_complete(path, 6, old_last)
+    else:
+        check_complete(path, 9, _last(Scene.grid(2), 9))
+    assert multiprocessing.active_children() == [] and shared_memory_blocks() == blocks
+    check_complete(path, 3, export(path, 3))  # and the next export sweeps what the interrupted one left
+    assert leftovers(tmp_path) == [] and len(asset_folders(path)) == 1
+
+
+def test_an_interrupted_or_failed_job_leaves_nothing(tmp_path):
+    """Ctrl-C in the main process, and a job killed mid-run: the previous file stays, the jobs end, the
+    shared memory goes, and the failure is said in one line."""
+    import multiprocessing
+
+    path = tmp_path / "shot.usdc"
+    path.write_bytes(b"previous")
+    blocks = shared_memory_blocks()
+
+    def interrupt(done, total):
+        if done == 5:
+            raise KeyboardInterrupt
+
+    def kill_a_job(done, total):
+        if done == 5:
+            os.kill(multiprocessing.active_children()[0].pid, signal.SIGKILL)
+
+    with pytest.raises(KeyboardInterrupt):
+        export(path, 30, flames=4, jobs=2, progress=interrupt)
+    with pytest.raises(OutputError, match=r"^cannot write .*shot.usdc: its writing job \d ended \(exit code -9\)$"):
+        export(path, 60, flames=4, jobs=2, progress=kill_a_job)
+    assert path.read_bytes() == b"previous" and leftovers(tmp_path) == [] and not asset_folders(path)
+    assert multiprocessing.active_children() == [] and shared_memory_blocks() == blocks
+
+
+def test_a_killed_parallel_export_takes_its_jobs_with_it(tmp_path):
+    """SIGKILLed, the main process's jobs end too, and the next export sweeps the staging folder left."""
+    path = tmp_path / "shot.usdc"
+    script = textwrap.dedent(f"""
+        import multiprocessing, os, signal
+        import numpy as np
+        from silkflame_warp import Cloth, Look, Topology
+        from silkflame_warp.io.usd_jobs import ParallelUsdWriter
+        if __name__ == "__main__":  # frames of the rest pose: no simulator, so no Warp to start
+            topology = Topology.build(Cloth())
+            writer = ParallelUsdWriter({str(path)!r}, topology, np.zeros((4, 3)), Look(textures=np.zeros(4, int)),
+                                       jobs=2, frame_dt=0.01)
+            for frame in range(5):
+                writer.write(np.broadcast_to(topology.rest_points, (4, topology.n_points, 3)))
+            print("jobs:", *(p.pid for p in multiprocessing.active_children()), flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)
+    """)
+    (tmp_path / "killed.py").write_text(script)
+    run = subprocess.run([sys.executable, str(tmp_path / "killed.py")], env=SUBPROCESS_ENV,
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == -signal.SIGKILL, run.stderr
+    (line,) = [line for line in run.stdout.splitlines() if line.startswith("jobs:")]
+    pids = [int(pid) for pid in line.split()[1:]]
+    assert len(pids) == 2
+    no_jobs_left(pids)
+    assert len(leftovers(tmp_path)) == 1 and not path.exists()
+    check_complete(path, 3, export(path, 3))
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_a_full_disk_in_a_job_gives_one_line_and_keeps_the_previous_file(small_disk, tmp_path):
+    if small_disk is None:
+        pytest.skip("no tmpfs can be mounted here, and a job's writes cannot be patched from this process")
+    path = small_disk / "shot.usdc"
+    last = export(path, 2)
+    before = path.read_bytes()
+    fill(small_disk, 160 * 1024)
+    with pytest.raises(OutputError, match="No space left on device") as info:
+        export(path, 300, 50, flames=4, jobs=2)
+    assert str(info.value).startswith(f"cannot write {path}: saving a value clip failed")
+    assert "\n" not in str(info.value)
+    assert path.read_bytes() == before
+    check_complete(path, 2, last)
+    assert [p.name for p in small_disk.iterdir() if p.name.startswith(".")] == []
 
 
 def test_a_directory_is_refused_as_npz_destination_before_simulating(tmp_path, capsys):

@@ -97,11 +97,12 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
     # every option is checked before any work, and before anything is printed
     _check_count("--frames", args.frames, 1)
-    _check_count("--clip-frames", args.clip_frames, 1)
     suffix = check_output(args.out, "--out").suffix.lower() if args.out is not None else None
-    if args.clip_frames is not None and suffix not in USD_SUFFIXES:
-        raise ParamError(f"--clip-frames applies to USD output (--out with {', '.join(USD_SUFFIXES)}), "
-                         f"not to {'--out ' + args.out if args.out else 'a run without --out'}")
+    for flag, value in (("--clip-frames", args.clip_frames), ("--jobs", args.jobs)):
+        _check_count(flag, value, 1)
+        if value is not None and suffix not in USD_SUFFIXES:
+            raise ParamError(f"{flag} applies to USD output (--out with {', '.join(USD_SUFFIXES)}), "
+                             f"not to {'--out ' + args.out if args.out else 'a run without --out'}")
     if args.velocities and args.out is None:
         raise ParamError("--velocities applies to the frames written with --out, and no --out was given")
     if args.size is not None and args.preview is None:
@@ -122,7 +123,7 @@ def _cmd_run(args: argparse.Namespace) -> None:
     print(f"{scene.name}: {flames}, {frames} frames of {scene.frame_dt:g} s on {sim.device.alias}, "
           f"{sim.variant} variant")
     stats = simulate(sim, frames, out=args.out, progress=ProgressBar(scene.name, estimate=True),
-                     clip_frames=args.clip_frames, velocities=args.velocities)
+                     clip_frames=args.clip_frames, velocities=args.velocities, jobs=args.jobs)
     line = f"simulated {frames} frames in {stats.sim_seconds:.3f} s: {stats.sim_fps:,.0f} frames/s"
     if stats.path is not None:
         line += f"; with output {stats.total_fps:,.0f} frames/s; wrote {stats.path}"
@@ -455,6 +456,10 @@ def _add_run(commands, parents: list) -> None:
     run.add_argument("--out", help="write all frames to this file: .usda, .usdc, .usd, .usdz or .npz")
     run.add_argument("--clip-frames", type=int, metavar="N",
                      help="USD: store frames in value clips of N frames each, so memory stays flat on long runs")
+    run.add_argument("--jobs", type=int, metavar="N",
+                     help="USD: processes that write the file at once while the simulation runs ahead (default: "
+                          "one a core, as the work allows; 1: one writer, in this process); the file reads back "
+                          "the same")
     run.add_argument("--velocities", action="store_true",
                      help="also write point velocities: for motion blur in USD, a 'velocities' array in .npz "
                           "(about doubles the file)")

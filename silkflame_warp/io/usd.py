@@ -241,7 +241,11 @@ class UsdWriter(FrameWriter):
         self._saved = False
         self._animated: list[dict[str, Sdf.Path]] = []  # per flame: its time-sampled attributes by name
         self._open()
-        self._begin()
+        try:
+            self._begin()
+        except BaseException:
+            self.abort()
+            raise
 
     def _open(self) -> None:
         """Make the staging folder and build the stage in it (the textures copied, nothing sampled)."""

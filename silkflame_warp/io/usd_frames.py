@@ -93,10 +93,9 @@ class Samples:
         declared: Every attribute the clips take samples of, with its value type.
         assets: Where the clips go.
         main: The layer that takes the samples without clips.
-        keys: A layer that takes the light keys of the whole run, which are then not cut at each
-            clip (and :meth:`write` writes each clip's next first frame into it too): the clips read as
-            one layer would at every time. None: the light keys go with the other samples, each clip's
-            first and last frames keys.
+        keys: A layer that takes the light keys of the whole run, which are then not cut at each clip
+            (the clips then read at every time as one layer holding every sample would); None: the light
+            keys go with the other samples, each clip's first and last frames keys.
 
     Attributes:
         frames: Frames written.
@@ -141,19 +140,18 @@ class Samples:
         geometry = self._colliders.check_frame(colliders)
         speed = self._mean_speed(positions, velocities) if self._looks.sequencing or self._lights else None
         frame = self.frames
-        sampled = (positions, velocities, heat, poses, geometry, speed)
         if self._clips.starts_at(frame):
             with output_errors(self._path, "saving a value clip"):
-                if self._clips.layer is not None:  # the clip ending here
-                    if self._keys is not None:
-                        with Sdf.ChangeBlock():
-                            self._write_sampled(self._clips.layer, frame, *sampled)
-                    elif self._lights:
-                        self._lights.finish(self._clips.layer, self._animated)
+                if self._lights and self._keys is None and self._clips.layer is not None:
+                    self._lights.finish(self._clips.layer, self._animated)
                 self._clips.start(frame, self._assets, self._declared)
         layer = self._layer()
         with Sdf.ChangeBlock():
-            self._write_sampled(layer, frame, *sampled)
+            self._write_meshes(layer, frame, positions, velocities, heat)
+            self._bases.write(layer, frame, poses)
+            if self._looks.sequencing:
+                self._looks.write(layer, frame, self._animated, speed)
+            self._colliders.write(layer, frame, geometry)
             if self._lights:
                 self._lights.write(self._keys_layer(), frame, self._animated, positions, speed, heat)
         self.frames += 1
@@ -173,15 +171,6 @@ class Samples:
     def _keys_layer(self) -> Sdf.Layer:
         """The layer that takes the light keys: :attr:`keys` if given, else this frame's."""
         return self._keys if self._keys is not None else self._layer()
-
-    def _write_sampled(self, layer: Sdf.Layer, frame: int, positions, velocities, heat, poses, geometry,
-                       speed) -> None:
-        """Every sample of the frame but the light keys: meshes, bases, sequencing, colliders."""
-        self._write_meshes(layer, frame, positions, velocities, heat)
-        self._bases.write(layer, frame, poses)
-        if self._looks.sequencing:
-            self._looks.write(layer, frame, self._animated, speed)
-        self._colliders.write(layer, frame, geometry)
 
     def _write_meshes(self, layer: Sdf.Layer, frame: int, positions: np.ndarray, velocities: np.ndarray | None,
                       heat: np.ndarray | None) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 import time
@@ -17,14 +18,51 @@ from ..io.npz import NpzWriter
 from ..io.publish import USD_SUFFIXES, check_output_path
 from ..sim.simulator import Simulator
 
-__all__ = ["OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink", "check_output",
-           "open_writer", "read_frame", "simulate", "write_frame"]
+__all__ = ["JOB_FLAME_FRAMES", "OUTPUT_SUFFIXES", "STEP_CALL_SECONDS", "FrameQueue", "RunStats", "Sink",
+           "check_output", "check_jobs", "open_writer", "read_frame", "resolve_jobs", "simulate", "write_frame"]
 
 OUTPUT_SUFFIXES = (*USD_SUFFIXES, ".npz")
 STEP_CALL_SECONDS = 0.1
 """About how long one step call of :func:`simulate` lasts, waiting for the device included, when no
 output or sink takes every frame: its calls take as many frames as fit. Python handles a signal
 (Ctrl-C, SIGTERM) between two calls, so a run stops within about this long on any device."""
+
+
+JOB_FLAME_FRAMES = 20_000
+"""The fewest flame-frames (flames x frames) a USD export gives each of its writing jobs when their number
+is chosen (``jobs=None``): a job's start costs about what writing this many does."""
+
+
+def check_jobs(jobs: int | None, path: str | Path | None) -> int | None:
+    """Refuse, before anything is simulated, a worker count that does not apply: ``jobs`` must be None (chosen)
+    or >= 1, and above 1 only for USD output.
+
+    Args:
+        jobs: The count asked for.
+        path: The output file, or None without one.
+
+    Raises:
+        ParamError: ``jobs`` below 1, or above 1 for output other than USD.
+    """
+    if jobs is None:
+        return None
+    jobs = check_int("jobs", jobs, 1)
+    if jobs > 1 and (path is None or Path(path).suffix.lower() not in USD_SUFFIXES):
+        from ..core.params import ParamError
+
+        raise ParamError(f"jobs = {jobs} applies to USD output (out with {', '.join(USD_SUFFIXES)}), "
+                         f"not to {f'out = {str(path)!r}' if path is not None else 'a run without out'}")
+    return jobs
+
+
+def resolve_jobs(jobs: int | None, n_flames: int, frames: int) -> int:
+    """The writing jobs of a USD export of ``frames`` frames of ``n_flames`` flames: ``jobs``, or for None one
+    a core this process may use, at most one per :data:`JOB_FLAME_FRAMES` flame-frames; at most one a flame,
+    and at least 1 (1: the single writer, in this process)."""
+    if jobs is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        jobs = min(cores, n_flames * frames // JOB_FLAME_FRAMES)
+    return max(1, min(jobs, n_flames))
 
 
 def check_output(path: str | Path, what: str = "output") -> Path:
@@ -42,22 +80,26 @@ def check_output(path: str | Path, what: str = "output") -> Path:
 
 
 def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int | None = None,
-                names: list[str] | None = None, clip_set: str | None = None):
+                names: list[str] | None = None, clip_set: str | None = None, jobs: int | None = 1):
     """A writer for ``frames`` frames of ``sim``, the first being its current frame.
 
     The format follows the suffix of ``path``: one of :data:`OUTPUT_SUFFIXES`. USD files take the
     scene's look (textures, textured, sequencing, lights, ground), its heat and its colliders and, with
     ``clip_frames``, store their time samples in value clips of that many frames
     (:class:`~silkflame_warp.io.usd.UsdWriter`); ``names`` and ``clip_set`` go to it too (a shard of
-    a larger export keeps its flames' global names). Where the flames' bases move or turn
-    (:func:`moving`) either writer takes every frame's base poses. Frames go in through
-    :func:`write_frame`.
+    a larger export keeps its flames' global names). With ``jobs`` above 1 (or None, where
+    :func:`resolve_jobs` gives more than 1) that many worker processes write it at once
+    (:class:`~silkflame_warp.io.usd_jobs.ParallelUsdWriter`): the same file, read back. Where the flames'
+    bases move or turn (:func:`moving`) either writer takes every frame's base poses. Frames go in
+    through :func:`write_frame`.
 
     Raises:
-        ParamError: Unknown suffix, a directory, or the file cannot be written.
+        ParamError: Unknown suffix, a directory, the file cannot be written, or ``jobs`` does not apply
+            (:func:`check_jobs`).
         OutputError: Writing the file's first parts failed (a full disk).
     """
     path = check_output(path)
+    jobs = resolve_jobs(check_jobs(jobs, path), sim.n_flames, frames)
     suffix = path.suffix.lower()
     model, scene = sim.model, sim.scene
     if suffix in USD_SUFFIXES:
@@ -65,8 +107,13 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
         from ..io.usd import UsdWriter
 
         look = Look.from_scene(scene, heat_base=sim.control.values["heat_base"] if scene.heat else None)
-        return UsdWriter(path, model.topology, model.offsets, look, frame_dt=scene.frame_dt, clip_frames=clip_frames,
-                         names=names, moving=sim.moving, **({"clip_set": clip_set} if clip_set else {}))
+        options = {"frame_dt": scene.frame_dt, "clip_frames": clip_frames, "names": names, "moving": sim.moving,
+                   **({"clip_set": clip_set} if clip_set else {})}
+        if jobs > 1:
+            from ..io.usd_jobs import ParallelUsdWriter
+
+            return ParallelUsdWriter(path, model.topology, model.offsets, look, jobs=jobs, **options)
+        return UsdWriter(path, model.topology, model.offsets, look, **options)
     return NpzWriter(path, model.topology, model.offsets, frames=frames, frame_dt=scene.frame_dt,
                      start_frame=sim.frame, moving=sim.moving)
 
@@ -271,6 +318,7 @@ def simulate(
     names: list[str] | None = None,
     clip_set: str | None = None,
     sinks: Sequence[Sink] = (),
+    jobs: int | None = 1,
 ) -> RunStats:
     """Step ``sim`` by ``frames`` frames, handing every frame to ``out``'s writer and to ``sinks``.
 
@@ -306,6 +354,10 @@ def simulate(
         names: For USD output, the flame prims' names (:func:`open_writer`).
         clip_set: For USD output, the value-clip set's name (:func:`open_writer`).
         sinks: Called with every frame (:data:`Sink`).
+        jobs: For USD output, worker processes that write it at once, >= 1; None: one a core, as the
+            work allows (:func:`resolve_jobs`). 1, the default, writes it in this process. Above 1,
+            call it from a script under ``if __name__ == "__main__":`` (the workers are spawned, and a
+            spawned process imports the script that started it).
 
     Raises:
         ParamError, OutputError: See :func:`open_writer`.
@@ -313,7 +365,8 @@ def simulate(
             raises, nothing is written.
     """
     frames = check_int("frames", frames, 0)
-    writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set) if out is not None else None
+    check_jobs(jobs, out)
+    writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set, jobs) if out is not None else None
     outputs = _Outputs(sim, writer, sinks, velocities)
     sim_seconds = 0.0
     chunks = _Chunks(every_frame=outputs.active)
