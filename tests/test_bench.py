@@ -115,6 +115,25 @@ def test_export_overlap_times_both_loops_and_writes_json(tmp_path):
     assert json.loads((tmp_path / "out" / "export_overlap_cpu.json").read_text())["rows"] == doc["rows"]
 
 
+def test_cache_runs_both_writers_through_the_command_line_and_compares_their_files(tmp_path):
+    from bench import cache
+
+    doc = cache.main(["--flames", "4", "--frames", "3", "--runs", "1", "--jobs", "2", "--out", str(tmp_path / "out"),
+                      "--work", str(tmp_path / "work")])
+    assert json.loads((tmp_path / "out" / "cache.json").read_text())["rows"] == json.loads(json.dumps(doc["rows"]))
+    assert doc["cores"] >= 1 and doc["cpu"] and doc["versions"]["usd"] and doc["jobs"] == 2
+    (row,) = doc["rows"]
+    assert (row["flames"], row["frames_written"], row["flame_frames"]) == (4, 4, 16)
+    assert row["same_read_back"] is True  # --jobs 2 wrote the file --jobs 1 wrote, as read back
+    assert set(row["cases"]) == {"single", "parallel"} and row["parallel_over_single"] > 0
+    for case in row["cases"].values():
+        assert len(case["seconds"]) == 1 and case["min_s"] <= case["median_s"] <= case["max_s"]
+        assert case["peak_rss"] > 0 and case["printed"].startswith("simulated 3 frames") and "wrote " in case["printed"]
+    assert row["raw_write"]["bytes"] == row["bytes"] > 0 and row["raw_write"]["MBps"] > 0
+    assert (doc["plot"] == "cache.png") == (importlib.util.find_spec("matplotlib") is not None)
+    assert list((tmp_path / "work").iterdir()) == []  # every export, and the raw write's file, removed
+
+
 @pytest.mark.parametrize("module", ["runner", "tiled_blocks", "render_fps", "export_overlap"])
 def test_bench_tools_refuse_an_unknown_device_in_one_line(tmp_path, module):
     tool = importlib.import_module(f"bench.{module}")

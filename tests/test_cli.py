@@ -129,18 +129,6 @@ def test_errors_are_one_line_without_traceback(silkflame, tmp_path, args, messag
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]  # nothing written, not even a temp file
 
 
-def test_run_jobs_write_the_file_a_single_writer_writes(tmp_path, same_usd, capsys):
-    from silkflame_warp.app import cli
-
-    scene = tmp_path / "six.toml"
-    scene.write_text("frames = 12\n[layout]\nflames = 6\n[params]\nphase = { min = 0.0, max = 6.0 }\n")
-    for jobs in ("1", "2"):
-        assert cli.main(["run", str(scene), "--device", "cpu", "--out", str(tmp_path / f"{jobs}.usdc"),
-                         "--jobs", jobs]) == 0
-    same_usd(tmp_path / "2.usdc", tmp_path / "1.usdc")
-    assert capsys.readouterr().out.count("wrote ") == 2
-
-
 def test_run_writes_velocities_to_npz(silkflame, tmp_path):
     result = silkflame(tmp_path, "run", "variety", "--frames", "20", "--device", "cpu", "--out", "v.npz",
                        "--velocities")

@@ -355,8 +355,9 @@ class UsdWriter(FrameWriter):
         """Write the last samples and tie the clips, if any, to the stage (see :func:`keep_defaults`)."""
         self._samples.finish()
         if self._clips.frames:
-            self._clips.compose(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset)
-            keep_defaults(self._stage.GetRootLayer(), self._samples.manifest, self._asset, self._frame_dt)
+            with Sdf.ChangeBlock():  # the stage recomposes once, not for every edit
+                self._clips.compose(self._stage.GetPrimAtPath(ROOT), self._n_frames, self._asset)
+                keep_defaults(self._stage.GetRootLayer(), self._samples.manifest, self._asset, self._frame_dt)
 
     # ------------------------------------------------------------------------- stage building
 

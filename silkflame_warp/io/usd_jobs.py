@@ -168,14 +168,15 @@ class ParallelUsdWriter(UsdWriter):
         root, prim = self._stage.GetRootLayer(), self._stage.GetPrimAtPath(ROOT)
         manifest = []
         self.job_rss = [rss for _, _, rss in finished]
-        for plan, (starts, declared, _) in zip(self._plans, finished):
-            clips = Clips(plan.clip_frames, plan.clip_set, self._frame_dt, plan.folder)
-            clips.starts = starts
-            clips.compose(prim, self._n_frames, self._asset)
-            if plan.keys is not None:
-                add_sublayer(root, self._asset(plan.folder, "lights.usdc")[1], ROOT)
-            manifest += _typed_paths(declared)
-        keep_defaults(root, manifest, self._asset, self._frame_dt)
+        with Sdf.ChangeBlock():  # the stage recomposes once, not for every edit
+            for plan, (starts, declared, _) in zip(self._plans, finished):
+                clips = Clips(plan.clip_frames, plan.clip_set, self._frame_dt, plan.folder)
+                clips.starts = starts
+                clips.compose(prim, self._n_frames, self._asset)
+                if plan.keys is not None:
+                    add_sublayer(root, self._asset(plan.folder, "lights.usdc")[1], ROOT)
+                manifest += _typed_paths(declared)
+            keep_defaults(root, manifest, self._asset, self._frame_dt)
 
 
 @dataclass(frozen=True)
@@ -327,9 +328,7 @@ class _Pool:
         while len(self._finished) < len(self._conns):
             self._receive()
         finished = [self._finished[k] for k in range(len(self._conns))]
-        for proc in self._procs:
-            proc.join(_TIMEOUT)
-        self.stop()
+        self.stop()  # their files are saved: what is left of them is their interpreters' exit
         return finished
 
     def stop(self) -> None:
