@@ -4,7 +4,8 @@ Workload: ``--flames`` distinct flames on a grid (each its own wind phase and st
 ranges, so no two share a frame's points and the crate file cannot store one copy for many), the scene's
 default look (textures, a light per flame), ``--frames`` frames, written to one ``.usdc`` by the command
 line a user runs, ``silkflame run SCENE.toml --out fire.usdc --jobs J``, in a subprocess: ``J = 1``, the
-single writer, and ``J = --jobs`` (default: what ``run`` chooses itself, one a core). Timed: the
+single writer, and ``J = --jobs`` (default: one a core; each row also says what ``run`` chooses by itself,
+which is 1 where the work is too small to gain from more). Timed: the
 subprocess's wall clock, from its start (the interpreter, the imports, reading the scene file) to its
 exit, once the file is renamed into place. The cases alternate, each ``--runs`` times into a fresh
 folder under ``--work`` (default: the system's temporary folder), and their medians are compared.
@@ -119,7 +120,7 @@ def measure(n_flames: int, args: argparse.Namespace, work: Path) -> dict:
     try:
         scene = folder / "scene.toml"
         scene.write_text(scene_toml(n_flames, args.frames))
-        cases = {"single": 1, "parallel": args.jobs}
+        cases = {"single": 1, "parallel": args.jobs}  # --jobs 1 and --jobs N
         runs: dict[str, list[dict]] = {name: [] for name in cases}
         digests = {}
         for run in range(args.runs):
@@ -141,7 +142,10 @@ def measure(n_flames: int, args: argparse.Namespace, work: Path) -> dict:
 def _row(n_flames: int, frames: int, runs: dict[str, list[dict]], raw: dict, digests: dict[str, str]) -> dict:
     """One size's figures: each case's median, min and max seconds, rates and peak memory; the ratio; the raw write."""
     work = n_flames * (frames + 1)
+    from silkflame_warp.pipeline.export import resolve_jobs
+
     row = {"flames": n_flames, "frames_written": frames + 1, "flame_frames": work, "bytes": raw["bytes"],
+           "run_chooses_jobs": resolve_jobs(None, n_flames, frames + 1),
            "same_read_back": digests["single"] == digests["parallel"], "cases": {}}
     for name, got in runs.items():
         seconds = [r["seconds"] for r in got]
@@ -192,20 +196,21 @@ def main(argv=None) -> dict:
     parser.add_argument("--flames", type=int, nargs="+", default=[144, 1024, 4096])
     parser.add_argument("--frames", type=int, default=600, help="frames simulated; one more is written")
     parser.add_argument("--runs", type=int, default=3, help="runs of each case (median)")
-    parser.add_argument("--jobs", type=int, help="the parallel case's --jobs (default: what run chooses)")
+    parser.add_argument("--jobs", type=int, help="the parallel case's --jobs (default: one a core)")
     parser.add_argument("--device", help="cpu or cuda:N for the simulation (default: run's own)")
     parser.add_argument("--check-frames", type=int, default=16, help="frames the read-back hash covers")
     parser.add_argument("--out", default="bench_out", help="folder for cache.json and cache.png (default bench_out)")
     parser.add_argument("--work", default=None, help="folder the exports are written in (default: the temp folder)")
     args = parser.parse_args(argv)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    args.jobs = args.jobs or cores
     check_counts(parser, flames=min(args.flames), frames=args.frames, runs=args.runs, check_frames=args.check_frames,
-                 jobs=args.jobs or 1)
+                 jobs=args.jobs)
     out = out_dir_or_exit(args.out, PROG)
     work = out_dir_or_exit(args.work or tempfile.gettempdir(), PROG)
     rows = [measure(n, args, work) for n in args.flames]
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     doc = {"cpu": cpu_name(), "cores": cores, "versions": versions(), "device": args.device or "run's default",
-           "jobs": args.jobs or "run's choice", "frames_written": args.frames + 1, "runs": args.runs,
+           "jobs": args.jobs, "frames_written": args.frames + 1, "runs": args.runs,
            "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None, "rows": rows}
     doc["plot"] = None if (note := plot(doc, out / "cache.png")) else "cache.png"
     doc["notes"] = [note] if note else []
@@ -215,7 +220,8 @@ def main(argv=None) -> dict:
         s, p, raw = r["cases"]["single"], r["cases"]["parallel"], r["raw_write"]
         print(f"  {r['flames']:>6} flames: one writer {s['median_s']:8.2f} s ({s['min_s']:.2f} - {s['max_s']:.2f}), "
               f"parallel {p['median_s']:8.2f} s ({p['min_s']:.2f} - {p['max_s']:.2f}): "
-              f"{r['parallel_over_single']:.2f}x; {r['bytes'] / 2**20:,.0f} MiB, parallel {p['write_MBps']:,.0f} MB/s "
+              f"{r['parallel_over_single']:.2f}x (run chooses {r['run_chooses_jobs']}); {r['bytes'] / 2**20:,.0f} MiB, "
+              f"parallel {p['write_MBps']:,.0f} MB/s "
               f"against raw {raw['MBps']:,.0f} MB/s ({raw['MBps_fsync']:,.0f} with fsync); "
               f"read back {'the same' if r['same_read_back'] else 'DIFFERENT'}")
     path = out / "cache.json"

@@ -123,7 +123,7 @@ def test_cache_runs_both_writers_through_the_command_line_and_compares_their_fil
     assert json.loads((tmp_path / "out" / "cache.json").read_text())["rows"] == json.loads(json.dumps(doc["rows"]))
     assert doc["cores"] >= 1 and doc["cpu"] and doc["versions"]["usd"] and doc["jobs"] == 2
     (row,) = doc["rows"]
-    assert (row["flames"], row["frames_written"], row["flame_frames"]) == (4, 4, 16)
+    assert (row["flames"], row["frames_written"], row["flame_frames"], row["run_chooses_jobs"]) == (4, 4, 16, 1)
     assert row["same_read_back"] is True  # --jobs 2 wrote the file --jobs 1 wrote, as read back
     assert set(row["cases"]) == {"single", "parallel"} and row["parallel_over_single"] > 0
     for case in row["cases"].values():

@@ -61,8 +61,9 @@ __all__ = ["JOB_CLIP_BYTES", "SLOTS", "ParallelUsdWriter"]
 
 SLOTS = 6
 """Frames in flight at most: copied into shared memory and not yet written by every job."""
-JOB_CLIP_BYTES = 256 * 2**20
-"""Without ``clip_frames``, about how many bytes of samples a job's open clip holds (16 a point a frame)."""
+JOB_CLIP_BYTES = 64 * 2**20
+"""Without ``clip_frames``, about how many bytes of samples a job's open clip holds (16 a point a frame): its
+memory, and the save left at the end of the run."""
 _BYTES_PER_POINT = 16  # points (12), and a share of the extents, velocities and heat primvars
 _TIMEOUT = 10.0  # seconds a stopped job has to end before it is killed
 

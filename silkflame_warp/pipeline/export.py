@@ -28,9 +28,10 @@ output or sink takes every frame: its calls take as many frames as fit. Python h
 (Ctrl-C, SIGTERM) between two calls, so a run stops within about this long on any device."""
 
 
-JOB_FLAME_FRAMES = 20_000
+JOB_FLAME_FRAMES = 100_000
 """The fewest flame-frames (flames x frames) a USD export gives each of its writing jobs when their number
-is chosen (``jobs=None``): a job's start costs about what writing this many does."""
+is chosen (``jobs=None``): starting the jobs and saving their last clips cost a second or two, about what
+a second job saves on an export of this many flame-frames a job."""
 
 
 def check_jobs(jobs: int | None, path: str | Path | None) -> int | None:
@@ -89,9 +90,11 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     (:class:`~silkflame_warp.io.usd.UsdWriter`); ``names`` and ``clip_set`` go to it too (a shard of
     a larger export keeps its flames' global names). With ``jobs`` above 1 (or None, where
     :func:`resolve_jobs` gives more than 1) that many worker processes write it at once
-    (:class:`~silkflame_warp.io.usd_jobs.ParallelUsdWriter`): the same file, read back. Where the flames'
-    bases move or turn (:func:`moving`) either writer takes every frame's base poses. Frames go in
-    through :func:`write_frame`.
+    (:class:`~silkflame_warp.io.usd_jobs.ParallelUsdWriter`): the same file, read back. They are
+    spawned, and a spawned process imports the script that started it, so a script that asks for
+    them does so under ``if __name__ == "__main__":``. Where the flames' bases move or turn
+    (:func:`moving`) either writer takes every frame's base poses. Frames go in through
+    :func:`write_frame`.
 
     Raises:
         ParamError: Unknown suffix, a directory, the file cannot be written, or ``jobs`` does not apply
@@ -354,10 +357,8 @@ def simulate(
         names: For USD output, the flame prims' names (:func:`open_writer`).
         clip_set: For USD output, the value-clip set's name (:func:`open_writer`).
         sinks: Called with every frame (:data:`Sink`).
-        jobs: For USD output, worker processes that write it at once, >= 1; None: one a core, as the
-            work allows (:func:`resolve_jobs`). 1, the default, writes it in this process. Above 1,
-            call it from a script under ``if __name__ == "__main__":`` (the workers are spawned, and a
-            spawned process imports the script that started it).
+        jobs: For USD output, processes that write it at once (:func:`open_writer`), >= 1, or None: one
+            a core as the work allows; 1 writes it here. Above 1, call it under ``if __name__ == "__main__":``.
 
     Raises:
         ParamError, OutputError: See :func:`open_writer`.
