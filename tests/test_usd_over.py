@@ -322,6 +322,9 @@ def test_run_over_and_compose_on_the_command_line(shot, capsys):
     (["--compose", "c.usda"], "--compose c.usda: applies with --over"),
     (["--over", "--compose", "c.png"], "--compose"),
     (["--out", "x.npz", "--over"], "--over applies to USD output"),
+    (["--jobs", "2"], "--jobs 2 writes the plain file only: not with --over, --merge or the shot's rate"),
+    (["--over", "--rate", "sim", "--jobs", "2"], "--jobs 2 writes the plain file only: not with --over, --merge"),
+    (["--merge", "--rate", "sim", "--jobs", "3"], "--jobs 3 writes the plain file only: not with --over, --merge"),
 ])
 def test_shot_flags_are_refused_in_one_line_and_write_nothing(shot, capsys, extra, message):
     folder = shot.parent
@@ -332,6 +335,14 @@ def test_shot_flags_are_refused_in_one_line_and_write_nothing(shot, capsys, extr
     (line,) = captured.err.strip().splitlines()
     assert line.startswith("silkflame: error: ") and message in line and captured.out == ""
     assert not (folder / "refused.usdc").exists() and not (folder / "c.usda").exists()
+
+
+def test_parallel_writing_is_refused_for_a_file_over_the_shot_or_merged(tmp_path):
+    sim = sf.Simulator(sf.load_scene("torch"), device="cpu")
+    for usd in (UsdOutput(over=True), UsdOutput(merge=True)):
+        with pytest.raises(sf.ParamError, match=r"^jobs = 2 writes the plain USD file only, not one over the shot"):
+            simulate(sim, 2, out=tmp_path / "x.usdc", jobs=2, usd=usd)
+    assert sim.frame == 0 and list(tmp_path.iterdir()) == []
 
 
 def test_rate_shot_needs_a_shot_and_merge_refuses_sequencing(tmp_path, capsys):

@@ -57,10 +57,11 @@ from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..core.transforms import quat_rotate
 from .publish import FrameWriter, check_bases, output_errors
-from .usd import _check_frame, _check_heat_base, _check_names, _check_offsets, _check_textures
+from .usd import _check_names, _check_offsets
 from .usd_bases import Bases
 from .usd_clock import set_clock
 from .usd_colliders import Colliders
+from .usd_frames import _check_heat_base, _check_textures, check_frame
 from .usd_ground import define_ground
 from .usd_keys import LinearKeys
 from .usd_lights import LIGHT_TOLERANCE, mean_speed
@@ -211,10 +212,10 @@ class MergedWriter(FrameWriter):
         if self._stage is None:
             raise RuntimeError("MergedWriter.write() after close() or abort()")
         shape = (len(self._offsets), self._topology.n_points, 3)
-        local = _check_frame("positions", positions, shape)
+        local = check_frame("positions", positions, shape)
         poses = check_bases(bases, shape[0], self._bases.moving)
         world = self._world(local, poses)
-        velocities = None if velocities is None else _check_frame("velocities", velocities, shape)
+        velocities = None if velocities is None else check_frame("velocities", velocities, shape)
         heat = self._heat(temperatures, shape[:2])
         geometry = self._colliders.check_frame(colliders)
         layer, frame = self._stage.GetRootLayer(), self._n_frames

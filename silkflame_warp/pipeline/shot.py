@@ -17,7 +17,7 @@ from ..io.publish import USD_SUFFIXES
 from ..io.usd_clock import RATES
 from ..sim.simulator import Simulator
 
-__all__ = ["FLAGS", "UsdOutput", "check_usd_output", "shot_writer"]
+__all__ = ["FLAGS", "UsdOutput", "check_usd_output", "laid_out", "shot_writer"]
 
 FLAGS = {"over": "--over", "merge": "--merge", "rate": "--rate", "clip_frames": "--clip-frames",
          "compose": "--compose"}
@@ -103,6 +103,14 @@ def check_usd_output(usd: UsdOutput, scene, suffix: str, clip_frames: int | None
         what = name["merge"] if usd.merge else "[look] merge"
         raise ParamError(f"{what}: the scene's texture sequencing animates one material per flame, and a merged file "
                          "has one per texture; turn one of them off")
+
+
+def laid_out(path: Path, scene, usd: UsdOutput | None) -> bool:
+    """Whether ``scene``'s file at ``path`` is laid out as ``usd`` (and the scene's ``[look] merge``) says: over
+    the shot, at its rate or merged, which :func:`shot_writer` writes, rather than the plain export."""
+    if path.suffix.lower() not in USD_SUFFIXES:
+        return False
+    return bool(scene.merge) if usd is None else not usd.plain(scene)
 
 
 def shot_writer(path: Path, sim: Simulator, usd: UsdOutput | None, *, clip_frames: int | None = None,
