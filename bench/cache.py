@@ -10,6 +10,9 @@ subprocess's wall clock, from its start (the interpreter, the imports, reading t
 exit, once the file is renamed into place. The cases alternate, each ``--runs`` times into a fresh
 folder under ``--work`` (default: the system's temporary folder), and their medians are compared.
 
+Each row also gives each round's ratio (its two runs follow each other, so a machine shared with other work
+loads them alike) and their median, the CPU time of each run's processes, and the load average before it.
+
 Raw write: the bytes of the finished file and its assets, written sequentially by NumPy ``tofile``
 (64 MiB at a time from one buffer) to one file in the same folder, once without and once with an
 ``fsync`` at the end: the disk's sequential write rate, the physical limit for writing those bytes (the
@@ -51,8 +54,8 @@ def scene_toml(n_flames: int, frames: int) -> str:
 
 
 def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> dict:
-    """One ``silkflame run`` in a subprocess: its wall time, the largest resident set of its processes, and
-    the line it printed last."""
+    """One ``silkflame run`` in a subprocess: its wall time, the CPU time and largest resident set of its
+    processes, the line it printed last, and the machine's load average (1 minute) before it started."""
     command = [sys.executable, "-m", "silkflame_warp", "run", str(scene), "--out", str(out)]
     command += (["--jobs", str(jobs)] if jobs else []) + (["--device", device] if device else [])
     out.parent.mkdir(parents=True)
@@ -67,7 +70,8 @@ def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> 
         printed, errors = stdout.read().strip().splitlines(), stderr.read().strip().splitlines()
     if proc.returncode:
         sys.exit(f"{PROG}: error: {' '.join(command)} failed: {errors[-1] if errors else proc.returncode}")
-    return {"seconds": seconds, "printed": printed[-1] if printed else "", "peak_rss": usage.ru_maxrss * 1024}
+    return {"seconds": seconds, "cpu_s": usage.ru_utime + usage.ru_stime, "printed": printed[-1] if printed else "",
+            "peak_rss": usage.ru_maxrss * 1024, "load_before": os.getloadavg()[0]}
 
 
 def export_bytes(path: Path) -> int:
@@ -151,9 +155,13 @@ def _row(n_flames: int, frames: int, runs: dict[str, list[dict]], raw: dict, dig
         seconds = [r["seconds"] for r in got]
         median = statistics.median(seconds)
         row["cases"][name] = {"seconds": seconds, "median_s": median, "min_s": min(seconds), "max_s": max(seconds),
+                              "cpu_s": [r["cpu_s"] for r in got], "load_before": [r["load_before"] for r in got],
                               "flame_frames_per_s": work / median, "write_MBps": raw["bytes"] / median / 1e6,
                               "peak_rss": max(r["peak_rss"] for r in got), "printed": got[0]["printed"]}
     row["parallel_over_single"] = row["cases"]["single"]["median_s"] / row["cases"]["parallel"]["median_s"]
+    rounds = [a["seconds"] / b["seconds"] for a, b in zip(runs["single"], runs["parallel"])]
+    row["round_ratios"] = rounds  # each round's two runs follow each other: steadier on a shared machine
+    row["round_ratio_median"] = statistics.median(rounds)
     row["raw_write"] = {**raw, "MBps": raw["bytes"] / raw["seconds"] / 1e6,
                         "MBps_fsync": raw["bytes"] / raw["seconds_fsync"] / 1e6}
     return row
@@ -220,7 +228,8 @@ def main(argv=None) -> dict:
         s, p, raw = r["cases"]["single"], r["cases"]["parallel"], r["raw_write"]
         print(f"  {r['flames']:>6} flames: one writer {s['median_s']:8.2f} s ({s['min_s']:.2f} - {s['max_s']:.2f}), "
               f"parallel {p['median_s']:8.2f} s ({p['min_s']:.2f} - {p['max_s']:.2f}): "
-              f"{r['parallel_over_single']:.2f}x (run chooses {r['run_chooses_jobs']}); {r['bytes'] / 2**20:,.0f} MiB, "
+              f"{r['parallel_over_single']:.2f}x, rounds {r['round_ratio_median']:.2f}x (run chooses "
+              f"{r['run_chooses_jobs']}); {r['bytes'] / 2**20:,.0f} MiB, "
               f"parallel {p['write_MBps']:,.0f} MB/s "
               f"against raw {raw['MBps']:,.0f} MB/s ({raw['MBps_fsync']:,.0f} with fsync); "
               f"read back {'the same' if r['same_read_back'] else 'DIFFERENT'}")
