@@ -243,8 +243,7 @@ class Simulator:
         """Every flame's base now (at :attr:`time`), world space: ``(translation, rotation)``, ``(n_flames, 3)``
         float64 metres and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z, w)``. A point of
         :meth:`positions` ``(local=True)`` ``p`` is at ``translation + rotate(rotation, p)`` in the world."""
-        translation, rotation = self.control.base_poses(self.time)
-        return (host_copy(self.control.base) if self.control.directed else translation), rotation
+        return self.control.base_poses(self.time)  # both at one time, whatever a stepping thread has done
 
     def step(self, frames: int = 1) -> None:
         """Advance ``frames`` frames of ``scene.substeps`` integration steps each.
