@@ -11,7 +11,8 @@ exit, once the file is renamed into place. The cases alternate, each ``--runs`` 
 folder under ``--work`` (default: the system's temporary folder), and their medians are compared.
 
 Each row also gives each round's ratio (its two runs follow each other, so a machine shared with other work
-loads them alike) and their median, the CPU time of each run's processes, and the load average before it.
+loads them alike) and their median, the CPU time of each run's processes, and the load average before it;
+``--wait-load L`` waits before each run for the machine's 1-minute load average to fall below ``L``.
 
 Raw write: the bytes of the finished file and its assets, written sequentially by NumPy ``tofile``
 (64 MiB at a time from one buffer) to one file in the same folder, once without and once with an
@@ -23,7 +24,7 @@ every attribute of every prim; the JSON says whether they are the same. Peak mem
 resident set of the command's processes (``wait4``).
 
     python -m bench.cache [--flames 144 1024 4096] [--frames 600] [--runs 3] [--jobs N] [--device cpu]
-                          [--out DIR] [--work DIR]
+                          [--wait-load L] [--out DIR] [--work DIR]
 """
 
 from __future__ import annotations
@@ -51,6 +52,13 @@ def scene_toml(n_flames: int, frames: int) -> str:
     """The workload as a scene file: distinct flames on a grid, the default look."""
     return (f'name = "cache"\nframes = {frames}\nseed = 7\n[layout]\nflames = {n_flames}\nseparation = 12.0\n'
             "[params]\nphase = { min = 0.0, max = 6.0 }\nstiffness = { min = 90.0, max = 110.0 }\n")
+
+
+def wait_for_load(limit: float | None, timeout: float = 900.0) -> None:
+    """Wait, up to ``timeout`` seconds, until the machine's 1-minute load average is below ``limit`` (None: not)."""
+    deadline = time.monotonic() + timeout
+    while limit is not None and os.getloadavg()[0] >= limit and time.monotonic() < deadline:
+        time.sleep(5.0)
 
 
 def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> dict:
@@ -130,6 +138,7 @@ def measure(n_flames: int, args: argparse.Namespace, work: Path) -> dict:
         for run in range(args.runs):
             for name, jobs in cases.items():
                 out = folder / f"{name}_{run}" / "fire.usdc"
+                wait_for_load(args.wait_load)
                 runs[name].append(run_export(scene, out, jobs, args.device))
                 if run == 0:
                     runs[name][0]["bytes"] = export_bytes(out)
@@ -207,6 +216,8 @@ def main(argv=None) -> dict:
     parser.add_argument("--jobs", type=int, help="the parallel case's --jobs (default: one a core)")
     parser.add_argument("--device", help="cpu or cuda:N for the simulation (default: run's own)")
     parser.add_argument("--check-frames", type=int, default=16, help="frames the read-back hash covers")
+    parser.add_argument("--wait-load", type=float, metavar="L",
+                        help="on a shared machine: before each run, wait (up to 15 minutes) for a load average below L")
     parser.add_argument("--out", default="bench_out", help="folder for cache.json and cache.png (default bench_out)")
     parser.add_argument("--work", default=None, help="folder the exports are written in (default: the temp folder)")
     args = parser.parse_args(argv)
