@@ -67,6 +67,7 @@ def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> 
     command = [sys.executable, "-m", "silkflame_warp", "run", str(scene), "--out", str(out)]
     command += (["--jobs", str(jobs)] if jobs else []) + (["--device", device] if device else [])
     out.parent.mkdir(parents=True)
+    load = os.getloadavg()[0]
     with open(out.parent / "stdout.txt", "w+") as stdout, open(out.parent / "stderr.txt", "w+") as stderr:
         start = time.perf_counter()
         proc = subprocess.Popen(command, stdout=stdout, stderr=stderr, text=True)
@@ -79,7 +80,7 @@ def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> 
     if proc.returncode:
         sys.exit(f"{PROG}: error: {' '.join(command)} failed: {errors[-1] if errors else proc.returncode}")
     return {"seconds": seconds, "cpu_s": usage.ru_utime + usage.ru_stime, "printed": printed[-1] if printed else "",
-            "peak_rss": usage.ru_maxrss * 1024, "load_before": os.getloadavg()[0]}
+            "peak_rss": usage.ru_maxrss * 1024, "load_before": load}
 
 
 def export_bytes(path: Path) -> int:

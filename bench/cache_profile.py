@@ -29,7 +29,8 @@ without them. Each case runs ``--runs`` times (fresh folders, alternating cases)
 the median over the runs, in microseconds per flame-frame (flames x frames written) and as a share of
 the median wall time. The machine may be shared: the median, and CPU seconds, are the steadier figures.
 
-    python -m bench.cache_profile [--flames 4096] [--frames 600] [--clip-frames 100] [--runs 3] [--out DIR]
+    python -m bench.cache_profile [--flames 4096] [--frames 600] [--clip-frames 100] [--runs 3] [--wait-load L]
+                                  [--out DIR]
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import argparse
 import contextlib
 import inspect
 import json
+import os
 import shutil
 import statistics
 import tempfile
@@ -55,7 +57,7 @@ from silkflame_warp.io.usd_frames import Samples
 from silkflame_warp.io.usd_lights import Lights
 from silkflame_warp.pipeline.export import open_writer, read_frame
 
-from .cache import scene_toml
+from .cache import scene_toml, wait_for_load
 from .runner import check_counts, cpu_name, out_dir_or_exit, versions
 
 PROG = "python -m bench.cache_profile"
@@ -163,8 +165,9 @@ def _bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
 
 
-def run_cases(scene: sf.Scene, frames: int, clip_frames: int, runs: int) -> list[dict]:
-    """Every case ``runs`` times, alternating; one row per case with the medians."""
+def run_cases(scene: sf.Scene, frames: int, clip_frames: int, runs: int, wait_load: float | None) -> list[dict]:
+    """Every case ``runs`` times, alternating (each run once the load average is below ``wait_load``, if given);
+    one row per case with the medians."""
     cases = {"main layer": None, f"clips of {clip_frames}": clip_frames}
     samples: dict[str, list[dict]] = {name: [] for name in cases}
     plain: dict[str, list[float]] = {name: [] for name in cases}
@@ -173,6 +176,7 @@ def run_cases(scene: sf.Scene, frames: int, clip_frames: int, runs: int) -> list
     for run in range(runs + 1):  # the last round without the wrappers
         for name, clips in cases.items():
             folder = Path(tempfile.mkdtemp(prefix="cache_profile."))
+            wait_for_load(wait_load)
             try:
                 got = profile_once(scene, frames, clips, folder, plain=run == runs)
                 (plain[name].append(got["wall_s"]) if run == runs else samples[name].append(got))
@@ -199,14 +203,17 @@ def main(argv=None) -> dict:
     parser.add_argument("--frames", type=int, default=600, help="steps simulated; one more frame is written")
     parser.add_argument("--clip-frames", type=int, default=100, help="frames per value clip in the clips case")
     parser.add_argument("--runs", type=int, default=3, help="runs of each case (median)")
+    parser.add_argument("--wait-load", type=float, metavar="L",
+                        help="on a shared machine: before each run, wait (up to 15 minutes) for a load average below L")
     parser.add_argument("--out", default="bench_out", help="folder for cache_profile.json (default bench_out)")
     args = parser.parse_args(argv)
     check_counts(parser, flames=args.flames, frames=args.frames, clip_frames=args.clip_frames, runs=args.runs)
     wp.config.log_level = wp.LOG_WARNING
     out = out_dir_or_exit(args.out, PROG)
     scene = cache_scene(args.flames, args.frames)
-    rows = run_cases(scene, args.frames, args.clip_frames, args.runs)
-    doc = {"cpu": cpu_name(), "versions": versions(), "flames": args.flames, "frames_written": args.frames + 1,
+    rows = run_cases(scene, args.frames, args.clip_frames, args.runs, args.wait_load)
+    doc = {"cpu": cpu_name(), "cores": os.cpu_count(), "versions": versions(), "flames": args.flames,
+           "frames_written": args.frames + 1,
            "runs": args.runs, "rows": rows}
     print(f"{cpu_name()}: {args.flames} flames x {args.frames + 1} frames to .usdc, one writer, "
           f"median of {args.runs} runs")

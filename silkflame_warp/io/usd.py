@@ -120,7 +120,11 @@ layer: ``<assets>/clips/clip_0000.usdc`` holds frames 0 .. clip_frames - 1 and s
 and released from memory as soon as it is full, so memory does not grow with the length of the
 shot. The main layer keeps the topology, materials and the clip metadata (clip set
 ``"silkflame"`` on ``/Flames``: assetPaths, primPath, active, times, and a manifest,
-``<assets>/clips/manifest.usda``). Clip times equal stage times.
+``<assets>/clips/manifest.usda``, which declares the attributes the clips hold samples of). Clip
+times equal stage times. A default value of a clip-sampled attribute (a sequenced flame's ``st``)
+goes into a sublayer, ``<assets>/clips/defaults.usdc``: in the layer holding the clip metadata it
+would hide the clips' samples. :class:`~silkflame_warp.io.usd_jobs.ParallelUsdWriter` writes the same
+stage with several processes, each with value clips of its own.
 
 ``<assets>`` is the package root inside a .usdz. Beside a .usda/.usdc/.usd file it is a folder
 unique to each export, ``<file name>.assets/<export id>/`` (``<file name>`` shortened with a hash
