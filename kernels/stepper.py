@@ -64,6 +64,12 @@ class Stepper:
         return None
 
     @classmethod
+    def control_limitation(cls, n_points: int, device: wp.context.Device, directed: bool) -> str | None:
+        """Why this variant cannot step flames of ``n_points`` points on ``device`` once their control is
+        ``directed`` or not (a live edit can make it so), or None if it can."""
+        return None
+
+    @classmethod
     def covers(cls, scene, device: wp.context.Device) -> bool:
         """Whether this variant can step ``scene`` on ``device``."""
         return cls.limitation(scene, device) is None

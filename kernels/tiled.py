@@ -56,10 +56,20 @@ point_state = wp.types.vector(length=6, dtype=float)
 """A point's position and velocity, one shared-memory element: one write (and barrier) per point and step."""
 
 GATE_STEPS = 32
-"""Steps whose wind gates the lanes compute together, one step per lane, ahead of stepping them."""
+"""Steps whose wind gates (directed: whole inputs) the lanes compute together, one step per lane, ahead of
+stepping them."""
 
 SHARED_BYTES_PER_POINT = 2 * 24 + 4
 """Shared memory per point: position and velocity, float32, double-buffered, and its links (an int)."""
+
+step_inputs = wp.types.vector(length=21, dtype=float)
+"""What a directed step of a flame reads, one shared-memory element: its spring constants, rest lengths and
+damping, ``dt / m``, buoyancy, wind and whether it blows, the air drag's decay and drift, and the base's
+rotation at the step's end (:func:`plan_directed`)."""
+
+DIRECTED_SHARED_BYTES = GATE_STEPS * (21 * 4 + 24)
+"""Shared memory of the directed kernels' table: :data:`GATE_STEPS` entries of :data:`step_inputs` and of
+the base's world translation (float64)."""
 
 
 @wp.func
@@ -93,6 +103,57 @@ def gate_wind(gates: Any, step: wp.int64, dt: wp.float64, props: Flame, lane: in
         ok = j < GATE_STEPS
         gate = wind_is_on(step + wp.int64(j), dt, props.phase, props.on, props.off)
         wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
+
+
+@wp.func
+def pack_inputs(props: Flame, gain: float, windy: bool, decay: float, drift: wp.vec3, spin: wp.quat) -> step_inputs:
+    return step_inputs(props.k[0], props.k[1], props.k[2], props.rest[0], props.rest[1], props.rest[2], props.c, gain,
+                       props.buoyancy, props.push[0], props.push[1], props.push[2], wp.where(windy, 1.0, 0.0), decay,
+                       drift[0], drift[1], drift[2], spin[0], spin[1], spin[2], spin[3])
+
+
+@wp.func
+def unpack_inputs(s: step_inputs):
+    """``(parameters, gain, windy, decay, drift, spin)`` of an entry of :func:`pack_inputs`; of the
+    parameters only those a step reads are set."""
+    props = Flame()
+    props.k = wp.vec3(s[0], s[1], s[2])
+    props.rest = wp.vec3(s[3], s[4], s[5])
+    props.c = s[6]
+    props.buoyancy = s[8]
+    props.push = wp.vec3(s[9], s[10], s[11])
+    return props, s[7], s[12] != 0.0, s[13], wp.vec3(s[14], s[15], s[16]), wp.quat(s[17], s[18], s[19], s[20])
+
+
+@wp.func(inline=True)
+def plan_directed(table: Any, ends: Any, k0: int, n_steps: int, n_turns: int, first_flame: int, start: wp.int64,
+                  dt: wp.float64, flames_in: FlameInputs, curves_in: Curves, offsets: wp.array(dtype=wp.vec3d),
+                  lane: int, lanes: int):
+    """The inputs of the :data:`GATE_STEPS` directed steps from the block's ``k0``-th on (its steps counted
+    over its flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's
+    middle and its base's pose at the step's end (:func:`~.direct.directed_step`), into ``table`` (packed,
+    :func:`pack_inputs`) and ``ends`` (the base's world translation, float64). Every lane of a block then
+    reads the step's entry instead of evaluating the curves itself."""
+    h = float(dt)
+    for ahead in range(0, GATE_STEPS, lanes):
+        j = ahead + lane
+        k = k0 + j
+        turn = k // n_steps
+        ok = j < GATE_STEPS and turn < n_turns
+        entry = step_inputs()
+        end = wp.vec3d(0.0)
+        if ok:
+            flame = first_flame + turn
+            step = start + wp.int64(k - turn * n_steps)
+            props, path, spin = directed_step(load_flame(flames_in, flame), curves_in, flame, step, dt)
+            gain = h * props.inv_mass
+            decay, drift = air_drag(props.drag, props.air, gain)
+            entry = pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift,
+                                spin)
+            end = offsets[flame] + path
+        slot = wp.where(ok, j, 0)
+        wp.tile_scatter_masked(table, slot, entry, ok)
+        wp.tile_scatter_masked(ends, slot, end, ok)
 
 
 @functools.cache
@@ -135,11 +196,12 @@ def _flame_parts(n_points: int) -> tuple:
         wp.tile_assign(states, wp.tile_map(pack_state, xs, vs), offset=(0, 0))
 
     @wp.func(module="unique", inline=True)
-    def take_flame(states: Any, prefetch: bool, px: Any, pv: Any, x: wp.array2d(dtype=wp.vec3),
-                   v: wp.array2d(dtype=wp.vec3), flame: int, lane: int, lanes: int):
-        """Flame ``flame``'s points into the first half of ``states``: from the lanes' registers (``px``,
+    def take_flame(states: Any, prefetch: bool, px: Any, pv: Any, x: wp.array(dtype=wp.vec3),
+                   v: wp.array(dtype=wp.vec3), row: wp.int64, lane: int, lanes: int):
+        """The flame's points into the first half of ``states``: from the lanes' registers (``px``,
         ``pv``, a row per chunk of 32 points, with ``prefetch``) or, lane by lane, from device memory
-        (register tiles loaded here would cost registers: bench/NOTES.md)."""
+        (``x`` and ``v`` one index a point, the flame's first at ``row``; register tiles loaded here
+        would cost registers: bench/NOTES.md)."""
         if prefetch:
             for c in range(prefetch_chunks):
                 p = lane + c * lanes
@@ -150,18 +212,18 @@ def _flame_parts(n_points: int) -> tuple:
                 p = first + lane
                 ok = p < n_points
                 q = wp.where(ok, p, 0)
-                wp.tile_scatter_masked(states, 0, q, pack_state(x[flame, q], v[flame, q]), ok)
+                wp.tile_scatter_masked(states, 0, q, pack_state(x[row + wp.int64(q)], v[row + wp.int64(q)]), ok)
 
     @wp.func(module="unique", inline=True)
-    def store_flame(states: Any, last: int, x: wp.array2d(dtype=wp.vec3), v: wp.array2d(dtype=wp.vec3), flame: int,
+    def store_flame(states: Any, last: int, x: wp.array(dtype=wp.vec3), v: wp.array(dtype=wp.vec3), row: wp.int64,
                     lane: int, lanes: int):
-        """Half ``last`` of ``states`` back into flame ``flame`` in device memory."""
+        """Half ``last`` of ``states`` back into the flame whose first point is at ``row`` of ``x`` and ``v``."""
         for first in range(0, n_points, lanes):
             p = first + lane
             if p < n_points:
                 s = wp.tile_extract(states, last, p)
-                x[flame, p] = point_pos(s)
-                v[flame, p] = point_vel(s)
+                x[row + wp.int64(p)] = point_pos(s)
+                v[row + wp.int64(p)] = point_vel(s)
 
     return load_first, take_flame, store_flame
 
@@ -175,8 +237,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     bases and curves; 2 directed with air drag): with moving bases, curves and
     drag (:mod:`.direct`; ``base_out`` holds each base's world translation, read at the start and
     written at the end), each step reading the flame's parameters at its middle and its base's pose at
-    its end, every lane alike, and its points taking :func:`~.integrate.step_moving_point` and
-    :func:`~.integrate.pinned_point`.
+    its end from a table in shared memory that the lanes fill for the next :data:`GATE_STEPS` steps
+    of the block's flames, a step each (:func:`plan_directed`; evaluated by every lane at every step,
+    the curves cost about as much as the springs: bench/NOTES.md), and its points taking
+    :func:`~.integrate.step_moving_point` and :func:`~.integrate.pinned_point`.
 
     The kernel advances ``turns`` consecutive flames, one after another, by ``n_steps`` steps each, steps
     ``clock_in[0]`` onwards (the caller then advances the clock: :func:`~.integrate.advance_clock`);
@@ -213,6 +277,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         # Data out:
         x_out: wp.array2d(dtype=wp.vec3),
         v_out: wp.array2d(dtype=wp.vec3),
+        x_points_out: wp.array(dtype=wp.vec3),
+        v_points_out: wp.array(dtype=wp.vec3),
         first_nonfinite_out: wp.array(dtype=wp.int64),
         failed_out: wp.array(dtype=wp.int32),
         base_out: wp.array(dtype=wp.vec3d),
@@ -222,7 +288,11 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         lanes = wp.block_dim()
         n_flames = x_out.shape[0]
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
-        gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
+        if wp.static(direction > 0):
+            table = wp.tile_empty(shape=GATE_STEPS, dtype=step_inputs, storage="shared")
+            ends = wp.tile_empty(shape=GATE_STEPS, dtype=wp.vec3d, storage="shared")
+        else:
+            gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
         first_flame = block * turns
         load_first(states, x_out, v_out, first_flame)
         # per point, once a launch: bit e set when spring e's other end is on the grid, free_bit when free
@@ -248,29 +318,31 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         n_turns = wp.min(turns, n_flames - first_flame)  # known at run time only, so the loop is never unrolled
         for turn in range(n_turns):
             flame = first_flame + turn
+            origin = wp.int64(flame) * wp.int64(n_points)  # its first point in x_points_out and v_points_out
             if turn > 0:  # this flame's points: from the lanes' registers, or (fewer lanes) from device memory
-                take_flame(states, prefetch, px, pv, x_out, v_out, flame, lane, lanes)
+                take_flame(states, prefetch, px, pv, x_points_out, v_points_out, origin, lane, lanes)
             if prefetch and turn + 1 < n_turns:  # the next flame's points, loading while this one steps
                 for c in range(prefetch_chunks):
-                    q = wp.min(lane + c * lanes, n_points - 1)
-                    px[c] = x_out[flame + 1, q]
-                    pv[c] = v_out[flame + 1, q]
-            props = load_flame(flames_in, flame)
-            constants = props
-            gain = h * props.inv_mass
+                    at = origin + wp.int64(n_points + wp.min(lane + c * lanes, n_points - 1))
+                    px[c] = x_points_out[at]
+                    pv[c] = v_points_out[at]
             base, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
             decay, drift = float(1.0), wp.vec3(0.0)
-            if wp.static(direction > 0):  # where the last call left the base
+            if wp.static(direction > 0):  # where the last call left the base; the rest comes from the table
                 base = wp.vec3d(base_out[flame])
+            else:  # the flame's parameters, the same every step
+                props = load_flame(flames_in, flame)
+                gain = h * props.inv_mass
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
-                if wp.static(direction > 0):  # every lane alike: the flame's parameters, gate and pose for this step
-                    props, end, spin = directed_step(constants, curves_in, flame, step, dt)
-                    gain = h * props.inv_mass
-                    decay, drift = air_drag(props.drag, props.air, gain)
-                    windy = wind_is_on(step, dt, props.phase, props.on, props.off)
-                    end = offsets[flame] + end
+                if wp.static(direction > 0):  # the step's entry of the table, its next GATE_STEPS steps a lane each
+                    k = turn * n_steps + i
+                    if k % GATE_STEPS == 0:
+                        plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
+                                      offsets, lane, lanes)
+                    props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % GATE_STEPS))
+                    end = wp.tile_extract(ends, k % GATE_STEPS)
                     shift = wp.vec3(end - base)
                     base = end
                 else:
@@ -301,7 +373,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                             pos, vel = step_point(True, pos, vel, force, props.buoyancy, windy, props.push, gain, h,
                                                   ok, first_nonfinite_out, failed_out, flame, step)
                     wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
-            store_flame(states, n_steps % 2, x_out, v_out, flame, lane, lanes)
+            store_flame(states, n_steps % 2, x_points_out, v_points_out, origin, lane, lanes)
             if wp.static(direction > 0):
                 if lane == 0:
                     base_out[flame] = base
@@ -369,18 +441,26 @@ class TiledStepper(RecordedStepper):
     uses_forces = False
 
     @staticmethod
-    def fits(n_points: int, device) -> bool:
+    def fits(n_points: int, device, directed: bool = False) -> bool:
         """Whether a flame of ``n_points`` points fits one block's shared memory on ``device``
-        (on the CPU, where tiles live on the stack, 48 KiB)."""
+        (on the CPU, where tiles live on the stack, 48 KiB), in the plain kernels or the ``directed``
+        ones (their table: :data:`DIRECTED_SHARED_BYTES`)."""
         limit = device.max_shared_memory_per_block if device.is_cuda else 48 * 1024
-        return n_points * SHARED_BYTES_PER_POINT + 4 * GATE_STEPS <= limit
+        return n_points * SHARED_BYTES_PER_POINT + (DIRECTED_SHARED_BYTES if directed else 4 * GATE_STEPS) <= limit
 
     @classmethod
     def limitation(cls, scene, device) -> str | None:
         plain = covers_plain_model_only(cls.name, scene)
-        if plain is None and not cls.fits(scene.cloth.n_points, device):
-            return f"a {scene.cloth.n_points}-point flame does not fit the tiled variant's shared memory"
+        if plain is None:
+            return cls.control_limitation(scene.cloth.n_points, device, scene.directed)
         return plain
+
+    @classmethod
+    def control_limitation(cls, n_points: int, device, directed: bool) -> str | None:
+        if not cls.fits(n_points, device, directed):
+            return f"a {n_points}-point {'directed ' if directed else ''}flame does not fit the tiled variant's " \
+                   "shared memory"
+        return None
 
     @classmethod
     def step_kernel(cls, topology, direction: int = 0) -> wp.Kernel:
@@ -405,7 +485,8 @@ class TiledStepper(RecordedStepper):
                 step_flames_tiled(*model.topology.grid, turns, control.direction), dim=[-(-model.n_flames // turns)],
                 inputs=[0, model.point_free, model.rest_points, model.offsets_device, wp.float64(dt), control.flames,
                         control.curves, state.clock],
-                outputs=[state.x, state.v, state.first_nonfinite, state.failed, control.base],
+                outputs=[state.x, state.v, state.x.flatten(), state.v.flatten(), state.first_nonfinite, state.failed,
+                         control.base],
                 block_dim=self.block_dim,
                 device=model.device, record_cmd=True)
 

@@ -1,6 +1,9 @@
 """Directing the fire: moving and turning bases, air drag and keyed parameters, against analytic results, in
 every step variant that covers the case (CPU)."""
 
+import dataclasses
+import logging
+
 import numpy as np
 import pytest
 import warp as wp
@@ -280,3 +283,27 @@ def test_live_parameter_curves_replace_and_are_replaced():
     with pytest.raises(sf.ParamError, match=r"unstable .* at t = 0.5 s"):
         sim.set_params(stiffness=sf.Curve([0.0, 0.5], [100.0, 1e8]))
     assert sim.params.stiffness.tolist() == [100.0, 100.0]
+
+
+def test_a_flame_too_large_for_the_directed_tiled_kernel_is_stepped_by_the_fused_one(caplog):
+    """The directed tiled kernels keep a table of their steps' inputs in shared memory beside the flame: a
+    cloth that fits the plain kernel but not that steps fused once it is directed, from the start or
+    from a live edit, as the fused variant steps it."""
+    from silkflame_warp.kernels.tiled import TiledStepper
+
+    Cloth, Scene, Simulator = sf.Cloth, sf.Scene, sf.Simulator
+    cpu = wp.get_device("cpu")
+    assert TiledStepper.fits(878, cpu, directed=True) and not TiledStepper.fits(879, cpu, directed=True)
+    assert TiledStepper.fits(942, cpu) and not TiledStepper.fits(943, cpu)
+    scene = Scene.grid(2, cloth=Cloth(width=30, height=30))  # 900 points
+    assert Simulator(scene, device="cpu", variant="tiled").variant == "tiled"
+    assert Simulator(dataclasses.replace(scene, params=dataclasses.replace(scene.params, drag=0.5)), device="cpu",
+                     variant="tiled").variant == "fused"
+    live, fused = (Simulator(scene, device="cpu", variant=v) for v in ("tiled", "fused"))
+    for sim in (live, fused):
+        sim.step(3)
+        with caplog.at_level(logging.INFO, logger="silkflame_warp"):
+            sim.set_params(drag=0.5)
+            sim.step(5)
+    assert live.variant == "fused" and any("does not fit" in r.getMessage() for r in caplog.records)
+    np.testing.assert_array_equal(live.positions(local=True), fused.positions(local=True))

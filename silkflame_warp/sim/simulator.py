@@ -155,6 +155,12 @@ class Simulator:
         of the last one."""
         self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
         self._recorded = (self.control.layout, self.control.direction)
+        why = STEPPERS[self.variant].control_limitation(self.model.n_points, self.device, self.control.directed)
+        if why is not None:  # a live edit made the flames directed; the fused variant covers what tiled did
+            log.info("%s; using the fused variant", why)
+            self.variant = "fused"
+            if not len(self.state.f):  # the fused steps sum forces into the state
+                self.state.f = wp.empty((self.model.n_flames, self.model.n_points), dtype=wp.vec3, device=self.device)
         self._stepper = STEPPERS[self.variant](self.model, self.state, self.control, self.scene.sim_dt,
                                                before_frame=lambda k: self.control.place_colliders(self.frame + k))
 
