@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from ..core.params import Collider, Curve, ParamError, check_int, check_real
-from ..core.transforms import euler_xyz, quat_multiply
+from ..core.transforms import IDENTITY, euler_xyz, quat_multiply
 from ..kernels import flame_inputs
 from ..kernels.direct import INTERP_CODES, SLOT, Curves
 
@@ -120,7 +120,8 @@ class Control:
         self.values: dict[str, np.ndarray] = {}
         self.set_values(values)
         self.n_flames, self.offsets = n, model.offsets
-        self._orient = euler_xyz(np.zeros((n, 3)) if orient is None else orient)
+        self._turned = orient is not None and bool(np.any(orient))  # else every rest orientation is the identity
+        self._orient = euler_xyz(orient) if self._turned else np.broadcast_to(IDENTITY, (n, 4))
         self.layout, self.curves, self._packed = 0, Curves(), None
         self.set_curves(curves or {})
         self.reset_bases()
@@ -237,6 +238,8 @@ class Control:
         """Every flame's base at time ``t``, world space: ``(translation, rotation)``, ``(n_flames, 3)`` float64
         metres (its offset plus its motion's path) and ``(n_flames, 4)`` float64 unit quaternions ``(x, y, z,
         w)`` (its motion's rotation after its rest orientation), evaluated on the host as the steps do."""
+        if "rotate" not in self._curves and not self._turned:  # the identity, without a million products of it
+            return self.base_translation(t), self._orient
         return self.base_translation(t), quat_multiply(euler_xyz(self._at("rotate", t)), self._orient)
 
     def base_translation(self, t: float) -> np.ndarray:
