@@ -291,15 +291,14 @@ def test_a_flame_too_large_for_the_directed_tiled_kernel_is_stepped_by_the_fused
     from a live edit, as the fused variant steps it."""
     from silkflame_warp.kernels.tiled import TiledStepper
 
-    Cloth, Scene, Simulator = sf.Cloth, sf.Scene, sf.Simulator
     cpu = wp.get_device("cpu")
     assert TiledStepper.fits(878, cpu, directed=True) and not TiledStepper.fits(879, cpu, directed=True)
     assert TiledStepper.fits(942, cpu) and not TiledStepper.fits(943, cpu)
-    scene = Scene.grid(2, cloth=Cloth(width=30, height=30))  # 900 points
-    assert Simulator(scene, device="cpu", variant="tiled").variant == "tiled"
-    assert Simulator(dataclasses.replace(scene, params=dataclasses.replace(scene.params, drag=0.5)), device="cpu",
-                     variant="tiled").variant == "fused"
-    live, fused = (Simulator(scene, device="cpu", variant=v) for v in ("tiled", "fused"))
+    scene = sf.Scene.grid(2, cloth=sf.Cloth(width=30, height=30))  # 900 points
+    assert sf.Simulator(scene, device="cpu", variant="tiled").variant == "tiled"
+    assert sf.Simulator(dataclasses.replace(scene, params=dataclasses.replace(scene.params, drag=0.5)), device="cpu",
+                        variant="tiled").variant == "fused"
+    live, fused = (sf.Simulator(scene, device="cpu", variant=v) for v in ("tiled", "fused"))
     for sim in (live, fused):
         sim.step(3)
         with caplog.at_level(logging.INFO, logger="silkflame_warp"):
