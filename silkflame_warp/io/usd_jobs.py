@@ -73,9 +73,9 @@ class ParallelUsdWriter(UsdWriter):
     (see the module docstring): the same file, read back, in about ``1 / jobs`` of the time where the
     cores are free.
 
+    Every argument but ``jobs`` is :class:`~silkflame_warp.io.usd.UsdWriter`'s.
+
     Args:
-        path, topology, offsets, look, frame_dt, names, clip_frames, clip_set, moving: As for
-            :class:`~silkflame_warp.io.usd.UsdWriter`.
         jobs: Worker processes, >= 1; at most one a flame is started.
 
     Attributes:
