@@ -23,9 +23,10 @@ call (wrappers are put around them for the run, then taken off):
 * ``commit``: moving the files into place (:meth:`StagingDir.commit`);
 * ``other``: the wall clock's remainder.
 
-The wrappers cost about a microsecond a call, which lands in the part that makes the call (mostly
-``extents and the mesh loop``, four calls a flame-frame); ``plain_wall_s`` is a run of the same export
-without them. Each case runs ``--runs`` times (fresh folders, alternating cases); a part's figure is
+The wrappers cost time of their own, which lands in the part that makes the calls (mostly
+``extents and the mesh loop``, four calls a flame-frame): on the 2-core CPU machine, 346 s against
+213 s without them at 4,096 flames x 601 frames. ``plain_wall_s`` is a run of the same export without
+them. Each case runs ``--runs`` times (fresh folders, alternating cases); a part's figure is
 the median over the runs, in microseconds per flame-frame (flames x frames written) and as a share of
 the median wall time. The machine may be shared: the median, and CPU seconds, are the steadier figures.
 
