@@ -402,7 +402,8 @@ def test_a_killed_progress_actor_neither_stops_the_run_nor_its_progress(same_usd
 
     def progress(shards):
         state["seen"].append(sum(s.frames_done for s in shards))
-        if "killed" not in state and any(0 < s.frames_done < s.frames for s in shards):
+        # at the first report of a running shard: as much of the run as can be is left for the restarted actor
+        if "killed" not in state and any(s.status == "running" and s.frames_done < s.frames for s in shards):
             state["killed"] = progress_actor_pids(nodes)
             for pid in state["killed"]:
                 os.kill(pid, signal.SIGKILL)
