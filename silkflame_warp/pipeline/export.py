@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from ..core.params import check_int
+from ..core.params import ParamError, check_int
 from ..io.npz import NpzWriter
 from ..io.publish import USD_SUFFIXES, check_output_path
 from ..sim.simulator import Simulator
@@ -49,8 +49,6 @@ def check_jobs(jobs: int | None, path: str | Path | None) -> int | None:
         return None
     jobs = check_int("jobs", jobs, 1)
     if jobs > 1 and (path is None or Path(path).suffix.lower() not in USD_SUFFIXES):
-        from ..core.params import ParamError
-
         raise ParamError(f"jobs = {jobs} applies to USD output (out with {', '.join(USD_SUFFIXES)}), "
                          f"not to {f'out = {str(path)!r}' if path is not None else 'a run without out'}")
     return jobs
@@ -111,8 +109,6 @@ def open_writer(path: str | Path, sim: Simulator, frames: int, clip_frames: int 
     from .shot import laid_out, shot_writer
 
     if jobs is not None and jobs > 1 and laid_out(path, scene, usd):
-        from ..core.params import ParamError
-
         raise ParamError(f"jobs = {jobs} writes the plain USD file only, not one over the shot, at its rate or "
                          "merged (usd, [look] merge): give jobs = 1 or None")
     shot_file = shot_writer(path, sim, usd, clip_frames=clip_frames, names=names, clip_set=clip_set)
@@ -386,25 +382,31 @@ def simulate(
     check_jobs(jobs, out)
     writer = open_writer(out, sim, frames + 1, clip_frames, names, clip_set, jobs, usd) if out is not None else None
     outputs = _Outputs(sim, writer, sinks, velocities)
-    sim_seconds = 0.0
-    chunks = _Chunks(every_frame=outputs.active)
     try:
-        outputs.hand_on(0)
-        done = 0
-        while done < frames:
-            n = chunks.next(frames - done)
-            start = time.perf_counter()
-            sim.step(n)
-            wp.synchronize_device(sim.device)  # the device's work in flight is this one call's
-            seconds = time.perf_counter() - start
-            chunks.took(n, seconds)
-            sim_seconds += seconds
-            done += n
-            outputs.hand_on(done)
-            if progress:
-                progress(done, frames)
+        sim_seconds = _step_frames(sim, frames, outputs, progress)
         path = outputs.finish()
     except BaseException:
         outputs.abort()
         raise
     return RunStats(frames, sim.n_flames, sim.device.alias, sim_seconds, outputs.seconds, path)
+
+
+def _step_frames(sim: Simulator, frames: int, outputs: _Outputs, progress: Callable[[int, int], None] | None) -> float:
+    """Step ``sim`` by ``frames`` frames in :class:`_Chunks`, handing the first frame and every call's last to
+    ``outputs``; returns the seconds spent stepping (the device waited for)."""
+    chunks = _Chunks(every_frame=outputs.active)
+    sim_seconds, done = 0.0, 0
+    outputs.hand_on(0)
+    while done < frames:
+        n = chunks.next(frames - done)
+        start = time.perf_counter()
+        sim.step(n)
+        wp.synchronize_device(sim.device)  # the device's work in flight is this one call's
+        seconds = time.perf_counter() - start
+        chunks.took(n, seconds)
+        sim_seconds += seconds
+        done += n
+        outputs.hand_on(done)
+        if progress:
+            progress(done, frames)
+    return sim_seconds
