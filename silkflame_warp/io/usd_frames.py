@@ -22,7 +22,7 @@ from .usd_colliders import Colliders
 from .usd_lights import Lights, mean_speed
 from .usd_looks import Looks
 
-__all__ = ["Assets", "Parts", "Samples", "check_frame", "check_temperatures"]
+__all__ = ["Assets", "Parts", "Samples", "check_frame", "check_temperatures", "heat_fractions"]
 
 
 @dataclass(frozen=True)
@@ -135,8 +135,7 @@ class Samples:
             velocities = self._bases.local_velocities(check_frame("velocities", velocities, self._shape),
                                                       positions, poses)
             self._velocities = True
-        heat = None if self._heat_base is None else \
-            check_temperatures(temperatures, self._shape[:2]) / self._heat_base[:, None]
+        heat = heat_fractions(temperatures, self._heat_base, self._shape[:2])
         geometry = self._colliders.check_frame(colliders)
         speed = self._mean_speed(positions, velocities) if self._looks.sequencing or self._lights else None
         frame = self.frames
@@ -205,6 +204,13 @@ def check_frame(name: str, value: np.ndarray, shape: tuple[int, int, int]) -> np
     if arr.shape != shape:
         raise ParamError(f"{name} has shape {arr.shape}: must be {shape} (n_flames, n_points, 3)")
     return np.ascontiguousarray(arr, dtype=np.float32)
+
+
+def heat_fractions(temperatures: np.ndarray | None, heat_base: np.ndarray | None,
+                   shape: tuple[int, int]) -> np.ndarray | None:
+    """A frame's ``(n_flames, n_points)`` temperatures over each flame's base temperature, for a writer whose
+    ``heat_base`` is not None (:func:`check_temperatures`); None for one without heat."""
+    return None if heat_base is None else check_temperatures(temperatures, shape) / heat_base[:, None]
 
 
 def check_temperatures(temperatures: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray:

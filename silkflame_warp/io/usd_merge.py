@@ -61,7 +61,7 @@ from .usd import _check_names, _check_offsets
 from .usd_bases import Bases
 from .usd_clock import set_clock
 from .usd_colliders import Colliders
-from .usd_frames import _check_heat_base, _check_textures, check_frame
+from .usd_frames import _check_heat_base, _check_textures, check_frame, heat_fractions
 from .usd_ground import define_ground
 from .usd_keys import LinearKeys
 from .usd_lights import LIGHT_TOLERANCE, mean_speed
@@ -216,7 +216,7 @@ class MergedWriter(FrameWriter):
         poses = check_bases(bases, shape[0], self._bases.moving)
         world = self._world(local, poses)
         velocities = None if velocities is None else check_frame("velocities", velocities, shape)
-        heat = self._heat(temperatures, shape[:2])
+        heat = heat_fractions(temperatures, self._heat_base, shape[:2])
         geometry = self._colliders.check_frame(colliders)
         layer, frame = self._stage.GetRootLayer(), self._n_frames
         with Sdf.ChangeBlock():
@@ -237,14 +237,6 @@ class MergedWriter(FrameWriter):
             return self._offsets[:, None, :] + local
         translation, rotation = poses
         return translation[:, None, :] + quat_rotate(rotation[:, None, :], local.astype(np.float64))
-
-    def _heat(self, temperatures, shape: tuple[int, int]) -> np.ndarray | None:
-        if self._heat_base is None:
-            return None
-        temperatures = np.asarray(temperatures if temperatures is not None else (), dtype=np.float64)
-        if temperatures.shape != shape:
-            raise ParamError(f"temperatures: this writer has heat, so every frame needs them, shape {shape}")
-        return temperatures / self._heat_base[:, None]
 
     @staticmethod
     def _write_mesh(layer: Sdf.Layer, frame: int, mesh: dict, world: np.ndarray, velocities, heat) -> None:
