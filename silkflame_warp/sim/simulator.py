@@ -64,24 +64,30 @@ def resolve_device(device: str | wp.context.Device | None = None) -> wp.context.
     raise ParamError(f"device {str(device)!r} is not available; available devices: {names}")
 
 
-def choose_variant(scene: Scene, device: wp.context.Device, variant: str = "auto") -> str:
+def choose_variant(scene: Scene, device: wp.context.Device, variant: str = "auto", directed: bool | None = None) -> str:
     """The step variant that runs ``scene`` on ``device`` when ``variant`` is asked for.
 
     ``"auto"`` is the highest-ranked variant on the device (:meth:`~silkflame_warp.kernels.Stepper.
     speed_rank`) that covers the scene: tiled on CUDA, fused on the CPU, reference for colliders or
     heat. A named variant that does not cover the scene gives way to auto's choice, said once in
-    the log.
+    the log. ``directed``: whether the flames' control is directed (None: whether the scene is), which
+    a live edit can change (:meth:`~silkflame_warp.kernels.Stepper.control_limitation`).
 
     Raises:
         ParamError: An unknown variant.
     """
     if variant != "auto" and variant not in STEPPERS:
         raise ParamError(f"variant = {variant!r}: must be one of {', '.join(map(repr, ('auto', *STEPPERS)))}")
+    directed = scene.directed if directed is None else directed
+
+    def limitation(cls) -> str | None:
+        return cls.limitation(scene, device) or cls.control_limitation(scene.cloth.n_points, device, directed)
+
     if variant != "auto":
-        why = STEPPERS[variant].limitation(scene, device)
+        why = limitation(STEPPERS[variant])
         if why is None:
             return variant
-    covering = [cls for cls in STEPPERS.values() if cls.covers(scene, device)]
+    covering = [cls for cls in STEPPERS.values() if limitation(cls) is None]
     best = max(covering, key=lambda cls: cls.speed_rank(device)).name
     if variant != "auto":
         log.info("%s; using the %s variant", why, best)
@@ -155,11 +161,10 @@ class Simulator:
         of the last one."""
         self._graphs: dict[int, wp.Graph] = {}  # CUDA, a capturable stepper: a call of n steps
         self._recorded = (self.control.layout, self.control.direction)
-        why = STEPPERS[self.variant].control_limitation(self.model.n_points, self.device, self.control.directed)
-        if why is not None:  # a live edit made the flames directed; the fused variant covers what tiled did
-            log.info("%s; using the fused variant", why)
-            self.variant = "fused"
-            if not len(self.state.f):  # the fused steps sum forces into the state
+        directed = self.control.directed
+        if STEPPERS[self.variant].control_limitation(self.model.n_points, self.device, directed) is not None:
+            self.variant = choose_variant(self.scene, self.device, self.variant, directed)  # a live edit made it so
+            if STEPPERS[self.variant].uses_forces and not len(self.state.f):  # its steps sum forces into the state
                 self.state.f = wp.empty((self.model.n_flames, self.model.n_points), dtype=wp.vec3, device=self.device)
         self._stepper = STEPPERS[self.variant](self.model, self.state, self.control, self.scene.sim_dt,
                                                before_frame=lambda k: self.control.place_colliders(self.frame + k))
