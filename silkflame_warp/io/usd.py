@@ -166,6 +166,7 @@ from .publish import (
 from .usd_clips import CLIP_SET, Clips, keep_defaults
 from .usd_frames import Assets, Parts, Samples
 from .usd_ground import define_ground
+from .usd_specs import declare_prims
 
 __all__ = ["UsdWriter", "flame_names", "publish_stage"]
 
@@ -372,8 +373,13 @@ class UsdWriter(FrameWriter):
         stage.SetDefaultPrim(root.GetPrim())
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
+        declare_prims(stage.GetRootLayer(), [
+            prim for name in self._names for prim in [(ROOT.AppendChild(name), "Mesh")]
+            + ([(ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"), "SphereLight")] if self._lights else [])])
+        faces = Vt.IntArray([4] * len(self._topology.faces)), \
+            Vt.IntArray.FromNumpy(self._topology.faces.ravel().astype(np.int32))  # one array every mesh shares
         for flame, (name, texture, material) in enumerate(zip(self._names, self._looks.textures, materials)):
-            self._define_flame(stage, flame, name, int(texture), material)
+            self._define_flame(stage, flame, name, int(texture), material, faces)
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -384,19 +390,20 @@ class UsdWriter(FrameWriter):
         define_ground(stage, ROOT.AppendChild(GROUND), material, self._topology, self._offsets)
 
     def _define_flame(
-        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material
+        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material,
+        faces: tuple[Vt.IntArray, Vt.IntArray],
     ) -> None:
-        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
-        topo = self._topology
+        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`; ``faces``
+        are the cloth's face vertex counts and indices."""
         mesh = UsdGeom.Mesh.Define(stage, ROOT.AppendChild(name))
         self._bases.define(mesh, flame)
-        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * len(topo.faces)))
-        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(topo.faces.ravel().astype(np.int32)))
+        mesh.CreateFaceVertexCountsAttr(faces[0])
+        mesh.CreateFaceVertexIndicesAttr(faces[1])
         mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
         mesh.CreateDoubleSidedAttr(True)
         primvars = UsdGeom.PrimvarsAPI(mesh)
         st = primvars.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
-        st.Set(self._looks.st(topo.uvs, texture))  # with cells sampled every frame, the first cell
+        st.Set(self._looks.st(self._topology.uvs, texture))  # with cells sampled every frame, the first cell
         index = primvars.CreatePrimvar("silkflame:texture", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant)
         index.Set(texture)
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)

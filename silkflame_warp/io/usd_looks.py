@@ -14,6 +14,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 from ..core.look import GROUND_ALBEDO
 from ..core.params import ParamError
 from ..textures import N_FLAME_TEXTURES, cloth_texture_path, flame_texture_path, load_texture
+from .usd_specs import declare_prims
 
 __all__ = ["ATLAS_COLUMNS", "SEQUENCE_ENCODINGS", "SEQUENCE_RATE", "Atlas", "Looks"]
 
@@ -64,6 +65,7 @@ class Looks:
         """
         if self.sequencing:
             file = self._write_atlas(asset)
+            declare_prims(stage.GetRootLayer(), [(looks.AppendChild(name), "Material") for name in names])
             materials = [self._define_material(stage, looks.AppendChild(name), file) for name in names]
             self.use_atlas(self._atlas, uvs)
             return materials
