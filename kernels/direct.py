@@ -11,21 +11,18 @@ velocity, less the base's move (:func:`~.integrate.step_moving_point`).
 
 Every curve of every flame lives in one :class:`Curves` table: a flame's curves are a range of the
 table, each curve drives one :data:`SLOTS` entry (a parameter, or the motion's path or rotation) and
-has a range of keys. Flames that share a curve share its keys. :func:`plan_inputs` gives what a
-flame steps with, as one vector (:data:`step_inputs`): its parameters at the step's middle (its
-constants, with its curves' values where it has curves) and its base's pose at the step's end. The
-fused variant calls it every step, the tiled one for the next steps of a block's flames at once; the
+has a range of keys. Flames that share a curve share its keys. :func:`directed_step` gives what a flame
+steps with: its parameters at the step's middle (its constants, with its curves' values where it has
+curves) and its pose at the step's end. The step variants call it every step; the
 reference variant has :func:`apply_control` write the same into the control's arrays before each step,
 so that its other kernels read them as they read constants.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import warp as wp
 
-from .integrate import Flame, FlameInputs, air_drag, wind_is_on
+from .integrate import Flame, FlameInputs, load_flame
 
 SLOTS = ("stiffness", "shear_stiffness", "flexion_stiffness", "rest_length", "damping", "mass", "buoyancy", "wind",
          "wind_on", "wind_off", "phase", "drag", "air", "friction", "heat_base", "heat_rise", "cooling",
@@ -96,109 +93,62 @@ def euler_quat(angles: wp.vec3) -> wp.quat:
     return qz * (qy * qx)
 
 
-N_INPUTS = 24
-step_inputs = wp.types.vector(length=N_INPUTS, dtype=float)
-"""What a directed step of a flame reads (:func:`plan_inputs`): its spring constants (0-2), rest lengths (3-5)
-and damping (6), ``dt / m`` (7), buoyancy (8), wind (9-11) and whether it blows (12), the air drag's decay (13)
-and drift (14-16) (:func:`~.integrate.air_drag`), the base's rotation at the step's end (17-20) and the move
-of its translation over the step (21-23)."""
-
-ENTRY_OF_SLOT = wp.constant(wp.types.vector(length=13, dtype=int)(0, 1, 2, 3, 6, 7, 8, 9, 21, 22, 23, 13, 14))
-"""Where :func:`plan_inputs` puts the value of each parameter slot (the first :data:`SLOTS`) while it works:
-the entries above, but for ``1 / m`` in 7, the drag in 13, the air in 14-16 and the wind's on and off times
-and phase in 21-23, what the final entries there derive from."""
+@wp.func
+def with_slot(me: Flame, slot: int, value: wp.vec3d) -> Flame:
+    """``me`` with the parameter of ``slot`` (one the step kernels read) set to ``value``."""
+    x = float(value[0])
+    out = me
+    if slot == 0:
+        out.k = wp.vec3(x, me.k[1], me.k[2])
+    elif slot == 1:
+        out.k = wp.vec3(me.k[0], x, me.k[2])
+    elif slot == 2:
+        out.k = wp.vec3(me.k[0], me.k[1], x)
+    elif slot == 3:
+        out.rest = wp.vec3(x, me.rest[1], me.rest[2])
+    elif slot == 4:
+        out.c = x
+    elif slot == 5:
+        out.inv_mass = 1.0 / x
+    elif slot == 6:
+        out.buoyancy = x
+    elif slot == 7:
+        out.push = wp.vec3(value)
+    elif slot == 8:
+        out.on = x
+    elif slot == 9:
+        out.off = x
+    elif slot == 10:
+        out.phase = x
+    elif slot == 11:
+        out.drag = x
+    elif slot == 12:
+        out.air = wp.vec3(value)
+    return out
 
 
 @wp.func
-def base_pose(c: Curves, offsets: wp.array(dtype=wp.vec3d), flame: int, t: wp.float64):
-    """Flame ``flame``'s base's pose at time ``t``: its world translation (its offset plus its motion's path,
-    float64) and its rotation (its motion's, after its rest orientation)."""
+def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: wp.float64):
+    """What flame ``flame`` steps with in step ``step`` of ``dt`` seconds: ``(parameters, path, rotation)``,
+    its parameters at the step's middle (its ``constants``, from :func:`~.integrate.load_flame`, where it has
+    a curve that curve's value) and its base's pose at the step's end: the motion's translation from the
+    flame's offset (float64, metres) and the base's rotation (its motion's, after its rest orientation),
+    each curve evaluated once."""
+    me = constants
     path = wp.vec3d(0.0)
     turn = wp.quat_identity()
+    middle = (wp.float64(step) + wp.float64(0.5)) * dt
+    end = wp.float64(step + wp.int64(1)) * dt
     curves = c.flame_range[flame]
     for j in range(curves[0], curves[0] + curves[1]):
         slot = c.slot[j]
         if slot == PATH_SLOT:
-            path = curve_value(c, j, t)
+            path = curve_value(c, j, end)
         elif slot == ROTATE_SLOT:
-            turn = euler_quat(wp.vec3(curve_value(c, j, t)))
-    return offsets[flame] + path, turn * c.orient[flame]
-
-
-@wp.func
-def plan_inputs(store: Any, row: int, flames: FlameInputs, c: Curves, offsets: wp.array(dtype=wp.vec3d), flame: int,
-                step: wp.int64, dt: wp.float64, before: wp.vec3d) -> wp.vec3d:
-    """Write what flame ``flame`` steps with in step ``step`` of ``dt`` seconds into row ``row`` of ``store`` (a
-    tile of :data:`step_inputs`, or a 2-D float array), its base's translation at the step's start being
-    ``before``: its parameters at the step's middle (its constants, and where it has a curve that curve's
-    value) and its base's pose at the step's end (:func:`base_pose`). Returns the base's world translation at
-    the step's end. The entry is written a number at a time and each curve evaluated once, so that
-    little is held in registers (bench/NOTES.md)."""
-    k = flames.stiffness[flame]
-    rest = flames.rest_length[flame]
-    push = flames.wind[flame]
-    air = flames.air[flame]
-    for i in range(3):
-        store[row, i] = k[i]
-        store[row, 3 + i] = rest[i]
-        store[row, 9 + i] = push[i]
-        store[row, 14 + i] = air[i]
-    store[row, 6] = flames.damping[flame]
-    store[row, 7] = flames.inv_mass[flame]
-    store[row, 8] = flames.buoyancy[flame]
-    store[row, 13] = flames.drag[flame]
-    store[row, 21] = flames.wind_on[flame]
-    store[row, 22] = flames.wind_off[flame]
-    store[row, 23] = flames.phase[flame]
-    middle = (wp.float64(step) + wp.float64(0.5)) * dt
-    curves = c.flame_range[flame]
-    for j in range(curves[0], curves[0] + curves[1]):
-        slot = c.slot[j]
-        if slot <= 12:
-            value = curve_value(c, j, middle)
-            x = float(value[0])
-            at = ENTRY_OF_SLOT[slot]
-            store[row, at] = wp.where(slot == 5, 1.0 / x, x)  # a keyed mass: 1 / m
-            if slot == 7 or slot == 12:  # the wind, the air: vectors
-                store[row, at + 1] = float(value[1])
-                store[row, at + 2] = float(value[2])
-    gain = float(dt) * store[row, 7]
-    windy = wind_is_on(step, dt, store[row, 23], store[row, 21], store[row, 22])
-    decay, drift = air_drag(store[row, 13], wp.vec3(store[row, 14], store[row, 15], store[row, 16]), gain)
-    end, spin = base_pose(c, offsets, flame, wp.float64(step + wp.int64(1)) * dt)
-    shift = wp.vec3(end - before)
-    store[row, 7] = gain
-    store[row, 12] = wp.where(windy, 1.0, 0.0)
-    store[row, 13] = decay
-    for i in range(3):
-        store[row, 14 + i] = drift[i]
-        store[row, 21 + i] = shift[i]
-    for i in range(4):
-        store[row, 17 + i] = spin[i]
-    return end
-
-
-@wp.func
-def load_inputs(store: Any, row: int) -> step_inputs:
-    """Row ``row`` of ``store`` (:func:`plan_inputs`) as one vector."""
-    e = step_inputs()
-    for i in range(N_INPUTS):
-        e[i] = store[row, i]
-    return e
-
-
-@wp.func
-def unpack_inputs(e: step_inputs):
-    """``(parameters, gain, windy, decay, drift, spin, shift)`` of a step's :data:`step_inputs`; of the
-    parameters only those a step reads are set."""
-    props = Flame()
-    props.k = wp.vec3(e[0], e[1], e[2])
-    props.rest = wp.vec3(e[3], e[4], e[5])
-    props.c = e[6]
-    props.buoyancy = e[8]
-    props.push = wp.vec3(e[9], e[10], e[11])
-    return (props, e[7], e[12] != 0.0, e[13], wp.vec3(e[14], e[15], e[16]), wp.quat(e[17], e[18], e[19], e[20]),
-            wp.vec3(e[21], e[22], e[23]))
+            turn = euler_quat(wp.vec3(curve_value(c, j, end)))
+        elif slot <= 12:
+            me = with_slot(me, slot, curve_value(c, j, middle))
+    return me, path, turn * c.orient[flame]
 
 
 @wp.kernel
@@ -273,7 +223,8 @@ def apply_control(
             cooling_height_out[flame] = x
         elif slot == 18:
             heat_gain_out[flame] = x
-    end, turn = base_pose(curves_in, offsets, flame, wp.float64(step + wp.int64(1)) * dt)
+    _, path, turn = directed_step(load_flame(flames_out, flame), curves_in, flame, step, dt)
+    end = offsets[flame] + path
     shift_out[flame] = wp.vec3(end - base_out[flame])
     turn_out[flame] = turn
     base_out[flame] = end

@@ -29,10 +29,11 @@ from itertools import pairwise
 
 import warp as wp
 
-from .direct import N_INPUTS, Curves, load_inputs, plan_inputs, unpack_inputs
+from .direct import Curves, directed_step
 from .integrate import (
     FlameInputs,
     StepOutputs,
+    air_drag,
     flame_inputs,
     load_flame,
     step_moving_point,
@@ -72,7 +73,6 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         f_out: wp.array2d(dtype=wp.vec3),
         state_out: StepOutputs,
         base_out: wp.array(dtype=wp.vec3d),
-        inputs_out: wp.array2d(dtype=float),
     ):
         """Advance one flame by ``n_steps`` steps of semi-implicit Euler, steps ``clock_in[0]`` onwards.
 
@@ -85,8 +85,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         its new position is not finite; a pinned one keeps its position with zero velocity. The
         clock is only read: the caller advances it by ``n_steps`` afterwards
         (:func:`~.integrate.advance_clock`). Directed, each step reads the flame's parameters at its
-        middle and its base's pose at its end (:func:`~.direct.plan_inputs`, through
-        ``inputs_out``),
+        middle and its base's pose at its end (:func:`~.direct.directed_step`),
         and every point takes :func:`~.integrate.step_moving_point`.
         """
         flame = wp.tid()
@@ -96,6 +95,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         start = clock_in[0]
         h = float(dt)
         props = load_flame(flames_in, flame)
+        constants = props
         gain = h * props.inv_mass
         base, turn, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
         decay, drift = float(1.0), wp.vec3(0.0)
@@ -106,10 +106,13 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         for i in range(n_steps):
             step = start + wp.int64(i)
             if wp.static(direction > 0):
-                base = plan_inputs(inputs_out, flame, flames_in, curves_in, offsets, flame, step, dt, base)
-                props, gain, windy, decay, drift, turn, shift = unpack_inputs(load_inputs(inputs_out, flame))
-            else:
-                windy = wind_is_on(step, dt, props.phase, props.on, props.off)
+                props, end, turn = directed_step(constants, curves_in, flame, step, dt)
+                gain = h * props.inv_mass
+                decay, drift = air_drag(props.drag, props.air, gain)
+                end = offsets[flame] + end
+                shift = wp.vec3(end - base)
+                base = end
+            windy = wind_is_on(step, dt, props.phase, props.on, props.off)
             for row in range(height):
                 for col in range(width):
                     p = row * width + col
@@ -182,14 +185,11 @@ class FusedStepper(RecordedStepper):
         workers = 1 if model.device.is_cuda else max(1, min(n, workers or os.cpu_count() or 1))
         bounds = [n * i // workers for i in range(workers + 1)]
         kernel = self.step_kernel(model.topology, control.direction)
-        # directed: each flame's step inputs, worked out at every step (:func:`~.direct.plan_inputs`)
-        inputs = wp.empty((n if control.direction else 0, N_INPUTS), dtype=float, device=model.device)
         self._use([
             wp.launch(kernel, dim=hi - lo,
                       inputs=[0, model.point_free, model.rest_points, model.offsets_device[lo:hi], wp.float64(dt),
                               flame_inputs(control, lo, hi), control.curves_slice(lo, hi), state.clock],
-                      outputs=[state.f[lo:hi], step_outputs(state, lo, hi), control.base[lo:hi],
-                               inputs[lo:hi] if control.direction else inputs],
+                      outputs=[state.f[lo:hi], step_outputs(state, lo, hi), control.base[lo:hi]],
                       device=model.device, record_cmd=True)
             for lo, hi in pairwise(bounds) if hi > lo
         ])

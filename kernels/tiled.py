@@ -47,8 +47,8 @@ from typing import Any
 
 import warp as wp
 
-from .direct import Curves, base_pose, plan_inputs, step_inputs, unpack_inputs
-from .integrate import Flame, FlameInputs, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
+from .direct import Curves, directed_step
+from .integrate import Flame, FlameInputs, air_drag, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
 
@@ -62,8 +62,14 @@ stepping them."""
 SHARED_BYTES_PER_POINT = 2 * 24 + 4
 """Shared memory per point: position and velocity, float32, double-buffered, and its links (an int)."""
 
-DIRECTED_SHARED_BYTES = GATE_STEPS * 24 * 4
-"""Shared memory of the directed kernels' table: :data:`GATE_STEPS` entries of :data:`~.direct.step_inputs`."""
+step_inputs = wp.types.vector(length=21, dtype=float)
+"""What a directed step of a flame reads, one shared-memory element: its spring constants, rest lengths and
+damping, ``dt / m``, buoyancy, wind and whether it blows, the air drag's decay and drift, and the base's
+rotation at the step's end (:func:`plan_directed`)."""
+
+DIRECTED_SHARED_BYTES = GATE_STEPS * (21 * 4 + 24)
+"""Shared memory of the directed kernels' table: :data:`GATE_STEPS` entries of :data:`step_inputs` and of
+the base's world translation (float64)."""
 
 
 @wp.func
@@ -99,33 +105,55 @@ def gate_wind(gates: Any, step: wp.int64, dt: wp.float64, props: Flame, lane: in
         wp.tile_scatter_masked(gates, wp.where(ok, j, 0), wp.where(gate, 1, 0), ok)
 
 
+@wp.func
+def pack_inputs(props: Flame, gain: float, windy: bool, decay: float, drift: wp.vec3, spin: wp.quat) -> step_inputs:
+    return step_inputs(props.k[0], props.k[1], props.k[2], props.rest[0], props.rest[1], props.rest[2], props.c, gain,
+                       props.buoyancy, props.push[0], props.push[1], props.push[2], wp.where(windy, 1.0, 0.0), decay,
+                       drift[0], drift[1], drift[2], spin[0], spin[1], spin[2], spin[3])
+
+
+@wp.func
+def unpack_inputs(s: step_inputs):
+    """``(parameters, gain, windy, decay, drift, spin)`` of an entry of :func:`pack_inputs`; of the
+    parameters only those a step reads are set."""
+    props = Flame()
+    props.k = wp.vec3(s[0], s[1], s[2])
+    props.rest = wp.vec3(s[3], s[4], s[5])
+    props.c = s[6]
+    props.buoyancy = s[8]
+    props.push = wp.vec3(s[9], s[10], s[11])
+    return props, s[7], s[12] != 0.0, s[13], wp.vec3(s[14], s[15], s[16]), wp.quat(s[17], s[18], s[19], s[20])
+
+
 @wp.func(inline=True)
-def plan_directed(table: Any, k0: int, n_steps: int, n_turns: int, first_flame: int, start: wp.int64, dt: wp.float64,
-                  flames_in: FlameInputs, curves_in: Curves, offsets: wp.array(dtype=wp.vec3d),
-                  base_out: wp.array(dtype=wp.vec3d), lane: int, lanes: int):
+def plan_directed(table: Any, ends: Any, k0: int, n_steps: int, n_turns: int, first_flame: int, start: wp.int64,
+                  dt: wp.float64, flames_in: FlameInputs, curves_in: Curves, offsets: wp.array(dtype=wp.vec3d),
+                  lane: int, lanes: int):
     """The inputs of the :data:`GATE_STEPS` directed steps from the block's ``k0``-th on (its steps counted
-    over its flames in turn, ``n_steps`` each), a step per lane, into ``table``
-    (:func:`~.direct.plan_inputs`): every lane of the block then reads its step's entry instead of
-    evaluating the curves itself. A step's base translation at its start is where the last call left it
-    (``base_out``) for a flame's first step, else the base's translation at that time; the lane of a flame's
-    last step writes where the step leaves the base into ``base_out``, once every lane has read it."""
+    over its flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's
+    middle and its base's pose at the step's end (:func:`~.direct.directed_step`), into ``table`` (packed,
+    :func:`pack_inputs`) and ``ends`` (the base's world translation, float64). Every lane of a block then
+    reads the step's entry instead of evaluating the curves itself."""
+    h = float(dt)
     for ahead in range(0, GATE_STEPS, lanes):
         j = ahead + lane
         k = k0 + j
         turn = k // n_steps
-        i = k - turn * n_steps
         ok = j < GATE_STEPS and turn < n_turns
-        flame = first_flame + turn
+        entry = step_inputs()
         end = wp.vec3d(0.0)
         if ok:
-            step = start + wp.int64(i)
-            before = base_out[flame]
-            if i > 0:
-                before, _ = base_pose(curves_in, offsets, flame, wp.float64(step) * dt)
-            end = plan_inputs(table, j, flames_in, curves_in, offsets, flame, step, dt, before)
-        wp.tile_scatter_masked(table, 0, step_inputs(), False)  # writes nothing: a barrier, the entries whole
-        if ok and i == n_steps - 1:
-            base_out[flame] = end
+            flame = first_flame + turn
+            step = start + wp.int64(k - turn * n_steps)
+            props, path, spin = directed_step(load_flame(flames_in, flame), curves_in, flame, step, dt)
+            gain = h * props.inv_mass
+            decay, drift = air_drag(props.drag, props.air, gain)
+            entry = pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift,
+                                spin)
+            end = offsets[flame] + path
+        slot = wp.where(ok, j, 0)
+        wp.tile_scatter_masked(table, slot, entry, ok)
+        wp.tile_scatter_masked(ends, slot, end, ok)
 
 
 @functools.cache
@@ -262,6 +290,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
         if wp.static(direction > 0):
             table = wp.tile_empty(shape=GATE_STEPS, dtype=step_inputs, storage="shared")
+            ends = wp.tile_empty(shape=GATE_STEPS, dtype=wp.vec3d, storage="shared")
         else:
             gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
         first_flame = block * turns
@@ -297,9 +326,11 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     at = origin + wp.int64(n_points + wp.min(lane + c * lanes, n_points - 1))
                     px[c] = x_points_out[at]
                     pv[c] = v_points_out[at]
-            spin, shift = wp.quat_identity(), wp.vec3(0.0)
+            base, spin, shift = wp.vec3d(0.0), wp.quat_identity(), wp.vec3(0.0)
             decay, drift = float(1.0), wp.vec3(0.0)
-            if wp.static(direction == 0):  # the flame's parameters, the same every step (directed: from the table)
+            if wp.static(direction > 0):  # where the last call left the base; the rest comes from the table
+                base = wp.vec3d(base_out[flame])
+            else:  # the flame's parameters, the same every step
                 props = load_flame(flames_in, flame)
                 gain = h * props.inv_mass
             for i in range(n_steps):
@@ -308,10 +339,12 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 if wp.static(direction > 0):  # the step's entry of the table, its next GATE_STEPS steps a lane each
                     k = turn * n_steps + i
                     if k % GATE_STEPS == 0:
-                        plan_directed(table, k, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
-                                      offsets, base_out, lane, lanes)
-                    entry = wp.tile_extract(table, k % GATE_STEPS)
-                    props, gain, windy, decay, drift, spin, shift = unpack_inputs(entry)
+                        plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
+                                      offsets, lane, lanes)
+                    props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % GATE_STEPS))
+                    end = wp.tile_extract(ends, k % GATE_STEPS)
+                    shift = wp.vec3(end - base)
+                    base = end
                 else:
                     if i % GATE_STEPS == 0:  # the next GATE_STEPS steps' wind gates, a step per lane
                         gate_wind(gates, step, dt, props, lane, lanes)
@@ -341,6 +374,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                                                   ok, first_nonfinite_out, failed_out, flame, step)
                     wp.tile_scatter_masked(states, 1 - old, q, pack_state(pos, vel), ok)
             store_flame(states, n_steps % 2, x_points_out, v_points_out, origin, lane, lanes)
+            if wp.static(direction > 0):
+                if lane == 0:
+                    base_out[flame] = base
 
     return step_flames_tiled
 
