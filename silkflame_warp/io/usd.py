@@ -166,7 +166,6 @@ from .publish import (
 from .usd_clips import CLIP_SET, Clips, keep_defaults
 from .usd_frames import Assets, Parts, Samples
 from .usd_ground import define_ground
-from .usd_specs import declare_prims
 
 __all__ = ["UsdWriter", "flame_names", "publish_stage"]
 
@@ -373,13 +372,8 @@ class UsdWriter(FrameWriter):
         stage.SetDefaultPrim(root.GetPrim())
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
-        declare_prims(stage.GetRootLayer(), [
-            prim for name in self._names for prim in [(ROOT.AppendChild(name), "Mesh")]
-            + ([(ROOT.AppendChild(f"{name}{LIGHT_SUFFIX}"), "SphereLight")] if self._lights else [])])
-        faces = Vt.IntArray([4] * len(self._topology.faces)), \
-            Vt.IntArray.FromNumpy(self._topology.faces.ravel().astype(np.int32))  # one array every mesh shares
-        for flame, (name, texture, material) in enumerate(zip(self._names, self._looks.textures, materials)):
-            self._define_flame(stage, flame, name, int(texture), material, faces)
+        self._define_flame(stage, 0, self._names[0], int(self._looks.textures[0]), materials[0])
+        self._copy_flame(stage.GetRootLayer(), [material.GetPath() for material in materials])
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -390,20 +384,19 @@ class UsdWriter(FrameWriter):
         define_ground(stage, ROOT.AppendChild(GROUND), material, self._topology, self._offsets)
 
     def _define_flame(
-        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material,
-        faces: tuple[Vt.IntArray, Vt.IntArray],
+        self, stage: Usd.Stage, flame: int, name: str, texture: int, material: UsdShade.Material
     ) -> None:
-        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`; ``faces``
-        are the cloth's face vertex counts and indices."""
+        """Flame ``flame``'s mesh (and its light), and its time-sampled attributes in :attr:`_animated`."""
+        topo = self._topology
         mesh = UsdGeom.Mesh.Define(stage, ROOT.AppendChild(name))
         self._bases.define(mesh, flame)
-        mesh.CreateFaceVertexCountsAttr(faces[0])
-        mesh.CreateFaceVertexIndicesAttr(faces[1])
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray([4] * len(topo.faces)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(topo.faces.ravel().astype(np.int32)))
         mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
         mesh.CreateDoubleSidedAttr(True)
         primvars = UsdGeom.PrimvarsAPI(mesh)
         st = primvars.CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
-        st.Set(self._looks.st(self._topology.uvs, texture))  # with cells sampled every frame, the first cell
+        st.Set(self._looks.st(topo.uvs, texture))  # with cells sampled every frame, the first cell
         index = primvars.CreatePrimvar("silkflame:texture", Sdf.ValueTypeNames.Int, UsdGeom.Tokens.constant)
         index.Set(texture)
         UsdShade.MaterialBindingAPI.Apply(mesh.GetPrim()).Bind(material)
@@ -423,6 +416,35 @@ class UsdWriter(FrameWriter):
                                                 lambda light: self._bases.define(light, flame)))
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
+
+    def _copy_flame(self, layer: Sdf.Layer, materials: list[Sdf.Path]) -> None:
+        """Every flame after the first: a copy of the first's specs (its mesh and light), then what is its own, its
+        offset (or its sampled base ops), its texture and its ``st``, and its material, all in one change block.
+        The Usd API defining each flame in turn would recompose the stage after every prim and every attribute,
+        at a cost that grows with the prims already there; a copy is one edit of the layer, and the stage
+        recomposes once, at the end: the same layer, in time linear in the flames (bench/NOTES.md)."""
+        first = ROOT.AppendChild(self._names[0])
+        first_light = ROOT.AppendChild(f"{self._names[0]}{LIGHT_SUFFIX}")
+        with Sdf.ChangeBlock():
+            for flame in range(1, len(self._names)):
+                mesh = ROOT.AppendChild(self._names[flame])
+                light = ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")
+
+                def moved(path: Sdf.Path, mesh=mesh, light=light, material=materials[flame]) -> Sdf.Path:
+                    return path.ReplacePrefix(first, mesh).ReplacePrefix(first_light, light) \
+                        .ReplacePrefix(materials[0], material)
+
+                Sdf.CopySpec(layer, first, layer, mesh)
+                if self._lights:
+                    Sdf.CopySpec(layer, first_light, layer, light)
+                self._bases.copy(layer, flame, [mesh, light] if self._lights else [mesh], moved)
+                texture = int(self._looks.textures[flame])
+                layer.GetAttributeAtPath(mesh.AppendProperty("primvars:st")).default = \
+                    self._looks.st(self._topology.uvs, texture)
+                layer.GetAttributeAtPath(mesh.AppendProperty("primvars:silkflame:texture")).default = texture
+                layer.GetRelationshipAtPath(mesh.AppendProperty("material:binding")).targetPathList.explicitItems = \
+                    [materials[flame]]
+                self._animated.append({name: moved(path) for name, path in self._animated[0].items()})
 
 
 def _export_ids(path: Path) -> set[str] | None:

@@ -57,6 +57,17 @@ class Bases:
         orient = xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
         self.ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
 
+    def copy(self, layer: Sdf.Layer, index: int, xformables: list[Sdf.Path], moved) -> None:
+        """Flame ``index``'s base ops on the prims ``xformables`` (its mesh, its light), copies of flame 0's:
+        its offset as their translate ops' value, or, for moving flames, its sampled ops (``moved`` maps a
+        path of flame 0's to this flame's)."""
+        if self.moving:
+            self.ops[index] = [(moved(translate), moved(orient)) for translate, orient in self.ops[0]]
+            return
+        offset = Gf.Vec3d(*self._offsets[index].tolist())
+        for prim in xformables:
+            layer.GetAttributeAtPath(prim.AppendProperty("xformOp:translate")).default = offset
+
     def local_velocities(self, velocities: np.ndarray, positions: np.ndarray,
                          poses: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
         """World point ``velocities`` as the flames' meshes take them: relative to the base's own motion and

@@ -14,7 +14,6 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, Vt
 from ..core.look import GROUND_ALBEDO
 from ..core.params import ParamError
 from ..textures import N_FLAME_TEXTURES, cloth_texture_path, flame_texture_path, load_texture
-from .usd_specs import declare_prims
 
 __all__ = ["ATLAS_COLUMNS", "SEQUENCE_ENCODINGS", "SEQUENCE_RATE", "Atlas", "Looks"]
 
@@ -65,8 +64,12 @@ class Looks:
         """
         if self.sequencing:
             file = self._write_atlas(asset)
-            declare_prims(stage.GetRootLayer(), [(looks.AppendChild(name), "Material") for name in names])
-            materials = [self._define_material(stage, looks.AppendChild(name), file) for name in names]
+            first, layer = self._define_material(stage, looks.AppendChild(names[0]), file), stage.GetRootLayer()
+            with Sdf.ChangeBlock():  # the others copies of the first, the stage recomposed once (UsdWriter._copy_flame)
+                for name in names[1:]:
+                    Sdf.CopySpec(layer, first.GetPath(), layer, looks.AppendChild(name))
+            copies = [UsdShade.Material(stage.GetPrimAtPath(looks.AppendChild(name))) for name in names[1:]]
+            materials = [first, *copies]
             self.use_atlas(self._atlas, uvs)
             return materials
         if self.textured:
