@@ -67,9 +67,9 @@ step_inputs = wp.types.vector(length=21, dtype=float)
 damping, ``dt / m``, buoyancy, wind and whether it blows, the air drag's decay and drift, and the base's
 rotation at the step's end (:func:`plan_directed`)."""
 
-DIRECTED_SHARED_BYTES = GATE_STEPS * (21 * 4 + 24)
-"""Shared memory of the directed kernels' table: :data:`GATE_STEPS` entries of :data:`step_inputs` and of
-the base's world translation (float64)."""
+DIRECTED_STEP_BYTES = 21 * 4 + 24
+"""Shared memory of a directed step's entry in the table: its :data:`step_inputs` and the base's world
+translation (float64)."""
 
 
 @wp.func
@@ -128,18 +128,18 @@ def unpack_inputs(s: step_inputs):
 @wp.func(inline=True)
 def plan_directed(table: Any, ends: Any, k0: int, n_steps: int, n_turns: int, first_flame: int, start: wp.int64,
                   dt: wp.float64, flames_in: FlameInputs, curves_in: Curves, offsets: wp.array(dtype=wp.vec3d),
-                  lane: int, lanes: int):
-    """The inputs of the :data:`GATE_STEPS` directed steps from the block's ``k0``-th on (its steps counted
-    over its flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's
-    middle and its base's pose at the step's end (:func:`~.direct.directed_step`), into ``table`` (packed,
-    :func:`pack_inputs`) and ``ends`` (the base's world translation, float64). Every lane of a block then
-    reads the step's entry instead of evaluating the curves itself."""
+                  lane: int, lanes: int, planned: int):
+    """The inputs of the ``planned`` directed steps from the block's ``k0``-th on (its steps counted over its
+    flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's middle and its
+    base's pose at the step's end (:func:`~.direct.directed_step`), into ``table`` (packed,
+    :func:`pack_inputs`) and ``ends`` (the base's world translation, float64), ``planned`` entries each.
+    Every lane of a block then reads the step's entry instead of evaluating the curves itself."""
     h = float(dt)
-    for ahead in range(0, GATE_STEPS, lanes):
+    for ahead in range(0, planned, lanes):
         j = ahead + lane
         k = k0 + j
         turn = k // n_steps
-        ok = j < GATE_STEPS and turn < n_turns
+        ok = j < planned and turn < n_turns
         entry = step_inputs()
         end = wp.vec3d(0.0)
         if ok:
@@ -237,8 +237,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     bases and curves; 2 directed with air drag): with moving bases, curves and
     drag (:mod:`.direct`; ``base_out`` holds each base's world translation, read at the start and
     written at the end), each step reading the flame's parameters at its middle and its base's pose at
-    its end from a table in shared memory that the lanes fill for the next :data:`GATE_STEPS` steps
-    of the block's flames, a step each (:func:`plan_directed`; evaluated by every lane at every step,
+    its end from a table in shared memory that the lanes fill, a step each, for the block's next
+    :data:`GATE_STEPS` steps, or, for flames in turn, for every step of the call before the first
+    (:func:`plan_directed`, :func:`directed_table_steps`; evaluated by every lane at every step,
     the curves cost about as much as the springs: bench/NOTES.md), and its points taking
     :func:`~.integrate.step_moving_point` and :func:`~.integrate.pinned_point`.
 
@@ -260,6 +261,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
     prefetch_matrix = wp.types.matrix(shape=(prefetch_chunks, 3), dtype=float)
     spring_sum = _spring_sum(width, stencil)
     load_first, take_flame, store_flame = _flame_parts(n_points)
+    planned = directed_table_steps(turns)
 
     @wp.kernel(module="unique", enable_backward=False,
                module_options={"fast_math": True, "max_unroll": max(n_springs, prefetch_chunks)})
@@ -289,8 +291,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         n_flames = x_out.shape[0]
         states = wp.tile_empty(shape=(2, n_points), dtype=point_state, storage="shared")
         if wp.static(direction > 0):
-            table = wp.tile_empty(shape=GATE_STEPS, dtype=step_inputs, storage="shared")
-            ends = wp.tile_empty(shape=GATE_STEPS, dtype=wp.vec3d, storage="shared")
+            table = wp.tile_empty(shape=planned, dtype=step_inputs, storage="shared")
+            ends = wp.tile_empty(shape=planned, dtype=wp.vec3d, storage="shared")
         else:
             gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
         first_flame = block * turns
@@ -316,6 +318,9 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         prefetch = turns > 1 and lanes * prefetch_chunks >= n_points
         px, pv = prefetch_matrix(), prefetch_matrix()
         n_turns = wp.min(turns, n_flames - first_flame)  # known at run time only, so the loop is never unrolled
+        if wp.static(direction > 0 and turns > 1):  # every step of the call, planned once, out of the loops
+            plan_directed(table, ends, 0, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in, offsets,
+                          lane, lanes, planned)
         for turn in range(n_turns):
             flame = first_flame + turn
             origin = wp.int64(flame) * wp.int64(n_points)  # its first point in x_points_out and v_points_out
@@ -336,13 +341,14 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
             for i in range(n_steps):
                 step = start + wp.int64(i)
                 windy = False
-                if wp.static(direction > 0):  # the step's entry of the table, its next GATE_STEPS steps a lane each
+                if wp.static(direction > 0):  # the step's entry of the table, its planned steps a lane each
                     k = turn * n_steps + i
-                    if k % GATE_STEPS == 0:
-                        plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
-                                      offsets, lane, lanes)
-                    props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % GATE_STEPS))
-                    end = wp.tile_extract(ends, k % GATE_STEPS)
+                    if wp.static(turns == 1):
+                        if k % GATE_STEPS == 0:
+                            plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in,
+                                          curves_in, offsets, lane, lanes, planned)
+                    props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % planned))
+                    end = wp.tile_extract(ends, k % planned)
                     shift = wp.vec3(end - base)
                     base = end
                 else:
@@ -389,6 +395,15 @@ TURNS_MAX_STEPS = 6
 and out of the chip costs about as much as a step, so hiding it pays in short calls; in longer ones
 the prefetch's registers (about twice as many: half the warps a multiprocessor) cost more than it
 hides. Where the two cross was measured (bench/NOTES.md, round six)."""
+
+
+def directed_table_steps(turns: int) -> int:
+    """Steps the table of a directed kernel stepping ``turns`` flames in turn holds: :data:`GATE_STEPS`, planned
+    anew every :data:`GATE_STEPS` steps, for one flame a block; every step of the call
+    (:data:`TURNS_MAX_STEPS` for each flame), planned once before the first, for flames in turn. A plan inside
+    the loops over the flames and steps keeps what it needs beside what they hold, and sets the kernel's
+    registers (188 a lane against 142 for eight in turn: bench/NOTES.md)."""
+    return GATE_STEPS if turns == 1 else turns * TURNS_MAX_STEPS
 
 
 def _block_slots(device) -> int:
@@ -444,9 +459,10 @@ class TiledStepper(RecordedStepper):
     def fits(n_points: int, device, directed: bool = False) -> bool:
         """Whether a flame of ``n_points`` points fits one block's shared memory on ``device``
         (on the CPU, where tiles live on the stack, 48 KiB), in the plain kernels or the ``directed``
-        ones (their table: :data:`DIRECTED_SHARED_BYTES`)."""
+        ones (their table: :func:`directed_table_steps` entries of :data:`DIRECTED_STEP_BYTES`)."""
         limit = device.max_shared_memory_per_block if device.is_cuda else 48 * 1024
-        return n_points * SHARED_BYTES_PER_POINT + (DIRECTED_SHARED_BYTES if directed else 4 * GATE_STEPS) <= limit
+        table = directed_table_steps(TURNS) * DIRECTED_STEP_BYTES if directed else 4 * GATE_STEPS
+        return n_points * SHARED_BYTES_PER_POINT + table <= limit
 
     @classmethod
     def limitation(cls, scene, device) -> str | None:

@@ -292,7 +292,7 @@ def test_a_flame_too_large_for_the_directed_tiled_kernel_is_stepped_by_the_fused
     from silkflame_warp.kernels.tiled import TiledStepper
 
     cpu = wp.get_device("cpu")
-    assert TiledStepper.fits(878, cpu, directed=True) and not TiledStepper.fits(879, cpu, directed=True)
+    assert TiledStepper.fits(845, cpu, directed=True) and not TiledStepper.fits(846, cpu, directed=True)
     assert TiledStepper.fits(942, cpu) and not TiledStepper.fits(943, cpu)
     scene = sf.Scene.grid(2, cloth=sf.Cloth(width=30, height=30))  # 900 points
     assert sf.Simulator(scene, device="cpu", variant="tiled").variant == "tiled"
