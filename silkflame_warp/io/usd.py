@@ -373,7 +373,7 @@ class UsdWriter(FrameWriter):
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
         self._define_flame(stage, 0, self._names[0], int(self._looks.textures[0]), materials[0])
-        self._copy_flame(stage.GetRootLayer(), [material.GetPath() for material in materials])
+        self._copy_flames(stage.GetRootLayer(), [material.GetPath() for material in materials])
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -417,7 +417,7 @@ class UsdWriter(FrameWriter):
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
 
-    def _copy_flame(self, layer: Sdf.Layer, materials: list[Sdf.Path]) -> None:
+    def _copy_flames(self, layer: Sdf.Layer, materials: list[Sdf.Path]) -> None:
         """Every flame after the first: a copy of the first's specs (its mesh and light), then what is its own, its
         offset (or its sampled base ops), its texture and its ``st``, and its material, all in one change block.
         The Usd API defining each flame in turn would recompose the stage after every prim and every attribute,

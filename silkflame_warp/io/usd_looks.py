@@ -65,7 +65,7 @@ class Looks:
         if self.sequencing:
             file = self._write_atlas(asset)
             first, layer = self._define_material(stage, looks.AppendChild(names[0]), file), stage.GetRootLayer()
-            with Sdf.ChangeBlock():  # the others copies of the first, the stage recomposed once (UsdWriter._copy_flame)
+            with Sdf.ChangeBlock():  # the others copies of the first, recomposed once (UsdWriter._copy_flames)
                 for name in names[1:]:
                     Sdf.CopySpec(layer, first.GetPath(), layer, looks.AppendChild(name))
             copies = [UsdShade.Material(stage.GetPrimAtPath(looks.AppendChild(name))) for name in names[1:]]
