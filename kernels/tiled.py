@@ -343,8 +343,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 windy = False
                 if wp.static(direction > 0):  # the step's entry of the table, its planned steps a lane each
                     k = turn * n_steps + i
-                    if wp.static(turns == 1):
-                        if k % GATE_STEPS == 0:
+                    if wp.static(turns == 1):  # flames in turn planned every step before the loops
+                        if k % planned == 0:
                             plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in,
                                           curves_in, offsets, lane, lanes, planned)
                     props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % planned))
@@ -461,7 +461,8 @@ class TiledStepper(RecordedStepper):
         (on the CPU, where tiles live on the stack, 48 KiB), in the plain kernels or the ``directed``
         ones (their table: :func:`directed_table_steps` entries of :data:`DIRECTED_STEP_BYTES`)."""
         limit = device.max_shared_memory_per_block if device.is_cuda else 48 * 1024
-        table = directed_table_steps(TURNS) * DIRECTED_STEP_BYTES if directed else 4 * GATE_STEPS
+        steps = max(directed_table_steps(1), directed_table_steps(TURNS))  # the larger of the two kernels' tables
+        table = steps * DIRECTED_STEP_BYTES if directed else 4 * GATE_STEPS
         return n_points * SHARED_BYTES_PER_POINT + table <= limit
 
     @classmethod
