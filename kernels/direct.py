@@ -11,18 +11,18 @@ velocity, less the base's move (:func:`~.integrate.step_moving_point`).
 
 Every curve of every flame lives in one :class:`Curves` table: a flame's curves are a range of the
 table, each curve drives one :data:`SLOTS` entry (a parameter, or the motion's path or rotation) and
-has a range of keys. Flames that share a curve share its keys. :func:`directed_step` gives what a flame
-steps with: its parameters at the step's middle (its constants, with its curves' values where it has
-curves) and its pose at the step's end. The step variants call it every step; the
-reference variant has :func:`apply_control` write the same into the control's arrays before each step,
-so that its other kernels read them as they read constants.
+has a range of keys. Flames that share a curve share its keys. :func:`directed_params` and
+:func:`directed_pose` give what a flame steps with: its parameters at the step's middle (its constants,
+with its curves' values where it has curves) and its pose at the step's end. The step variants call
+them every step; the reference variant has :func:`apply_control` write the same into the control's
+arrays before each step, so that its other kernels read them as they read constants.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from .integrate import Flame, FlameInputs, load_flame
+from .integrate import Flame, FlameInputs
 
 SLOTS = ("stiffness", "shear_stiffness", "flexion_stiffness", "rest_length", "damping", "mass", "buoyancy", "wind",
          "wind_on", "wind_off", "phase", "drag", "air", "friction", "heat_base", "heat_rise", "cooling",
@@ -128,16 +128,27 @@ def with_slot(me: Flame, slot: int, value: wp.vec3d) -> Flame:
 
 
 @wp.func
-def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: wp.float64):
-    """What flame ``flame`` steps with in step ``step`` of ``dt`` seconds: ``(parameters, path, rotation)``,
-    its parameters at the step's middle (its ``constants``, from :func:`~.integrate.load_flame`, where it has
-    a curve that curve's value) and its base's pose at the step's end: the motion's translation from the
-    flame's offset (float64, metres) and the base's rotation (its motion's, after its rest orientation),
-    each curve evaluated once."""
+def directed_params(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: wp.float64) -> Flame:
+    """Flame ``flame``'s parameters in step ``step`` of ``dt`` seconds, at the step's middle: its ``constants``
+    (from :func:`~.integrate.load_flame`), and where it has a curve that curve's value."""
     me = constants
+    middle = (wp.float64(step) + wp.float64(0.5)) * dt
+    curves = c.flame_range[flame]
+    for j in range(curves[0], curves[0] + curves[1]):
+        slot = c.slot[j]
+        if slot <= 12:
+            me = with_slot(me, slot, curve_value(c, j, middle))
+    return me
+
+
+@wp.func
+def directed_pose(c: Curves, flame: int, step: wp.int64, dt: wp.float64):
+    """Flame ``flame``'s base's pose at the end of step ``step`` of ``dt`` seconds: ``(path, rotation)``, the
+    motion's translation from the flame's offset (float64, metres) and the base's rotation (its motion's,
+    after its rest orientation). With :func:`directed_params`, what a flame steps with; the two are apart so
+    that the tiled kernel's plan holds the one or the other, not both (bench/NOTES.md)."""
     path = wp.vec3d(0.0)
     turn = wp.quat_identity()
-    middle = (wp.float64(step) + wp.float64(0.5)) * dt
     end = wp.float64(step + wp.int64(1)) * dt
     curves = c.flame_range[flame]
     for j in range(curves[0], curves[0] + curves[1]):
@@ -146,9 +157,7 @@ def directed_step(constants: Flame, c: Curves, flame: int, step: wp.int64, dt: w
             path = curve_value(c, j, end)
         elif slot == ROTATE_SLOT:
             turn = euler_quat(wp.vec3(curve_value(c, j, end)))
-        elif slot <= 12:
-            me = with_slot(me, slot, curve_value(c, j, middle))
-    return me, path, turn * c.orient[flame]
+    return path, turn * c.orient[flame]
 
 
 @wp.kernel
@@ -223,7 +232,7 @@ def apply_control(
             cooling_height_out[flame] = x
         elif slot == 18:
             heat_gain_out[flame] = x
-    _, path, turn = directed_step(load_flame(flames_out, flame), curves_in, flame, step, dt)
+    path, turn = directed_pose(curves_in, flame, step, dt)
     end = offsets[flame] + path
     shift_out[flame] = wp.vec3(end - base_out[flame])
     turn_out[flame] = turn

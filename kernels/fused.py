@@ -29,7 +29,7 @@ from itertools import pairwise
 
 import warp as wp
 
-from .direct import Curves, directed_step
+from .direct import Curves, directed_params, directed_pose
 from .integrate import (
     FlameInputs,
     StepOutputs,
@@ -85,7 +85,7 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         its new position is not finite; a pinned one keeps its position with zero velocity. The
         clock is only read: the caller advances it by ``n_steps`` afterwards
         (:func:`~.integrate.advance_clock`). Directed, each step reads the flame's parameters at its
-        middle and its base's pose at its end (:func:`~.direct.directed_step`),
+        middle and its base's pose at its end (:func:`~.direct.directed_params`, :func:`~.direct.directed_pose`),
         and every point takes :func:`~.integrate.step_moving_point`.
         """
         flame = wp.tid()
@@ -106,7 +106,8 @@ def step_flames(width: int, height: int, offsets: tuple[tuple[int, int, int], ..
         for i in range(n_steps):
             step = start + wp.int64(i)
             if wp.static(direction > 0):
-                props, end, turn = directed_step(constants, curves_in, flame, step, dt)
+                props = directed_params(constants, curves_in, flame, step, dt)
+                end, turn = directed_pose(curves_in, flame, step, dt)
                 gain = h * props.inv_mass
                 decay, drift = air_drag(props.drag, props.air, gain)
                 end = offsets[flame] + end

@@ -47,7 +47,7 @@ from typing import Any
 
 import warp as wp
 
-from .direct import Curves, directed_step
+from .direct import Curves, directed_params, directed_pose
 from .integrate import Flame, FlameInputs, air_drag, load_flame, pinned_point, step_moving_point, step_point, wind_is_on
 from .springs import family_value, offsets_matrix, spring_force
 from .stepper import RecordedStepper, covers_plain_model_only
@@ -62,14 +62,14 @@ stepping them."""
 SHARED_BYTES_PER_POINT = 2 * 24 + 4
 """Shared memory per point: position and velocity, float32, double-buffered, and its links (an int)."""
 
-step_inputs = wp.types.vector(length=21, dtype=float)
+step_inputs = wp.types.vector(length=17, dtype=float)
 """What a directed step of a flame reads, one shared-memory element: its spring constants, rest lengths and
-damping, ``dt / m``, buoyancy, wind and whether it blows, the air drag's decay and drift, and the base's
-rotation at the step's end (:func:`plan_directed`)."""
+damping, ``dt / m``, buoyancy, wind and whether it blows, and the air drag's decay and drift
+(:func:`plan_directed`); the base's pose at the step's end is in entries of its own."""
 
-DIRECTED_STEP_BYTES = 21 * 4 + 24
-"""Shared memory of a directed step's entry in the table: its :data:`step_inputs` and the base's world
-translation (float64)."""
+DIRECTED_STEP_BYTES = 17 * 4 + 24 + 16
+"""Shared memory of a directed step's entries in the table: its :data:`step_inputs`, the base's world
+translation (float64) and rotation."""
 
 
 @wp.func
@@ -106,54 +106,59 @@ def gate_wind(gates: Any, step: wp.int64, dt: wp.float64, props: Flame, lane: in
 
 
 @wp.func
-def pack_inputs(props: Flame, gain: float, windy: bool, decay: float, drift: wp.vec3, spin: wp.quat) -> step_inputs:
+def pack_inputs(props: Flame, gain: float, windy: bool, decay: float, drift: wp.vec3) -> step_inputs:
     return step_inputs(props.k[0], props.k[1], props.k[2], props.rest[0], props.rest[1], props.rest[2], props.c, gain,
                        props.buoyancy, props.push[0], props.push[1], props.push[2], wp.where(windy, 1.0, 0.0), decay,
-                       drift[0], drift[1], drift[2], spin[0], spin[1], spin[2], spin[3])
+                       drift[0], drift[1], drift[2])
 
 
 @wp.func
 def unpack_inputs(s: step_inputs):
-    """``(parameters, gain, windy, decay, drift, spin)`` of an entry of :func:`pack_inputs`; of the
-    parameters only those a step reads are set."""
+    """``(parameters, gain, windy, decay, drift)`` of an entry of :func:`pack_inputs`; of the parameters only
+    those a step reads are set."""
     props = Flame()
     props.k = wp.vec3(s[0], s[1], s[2])
     props.rest = wp.vec3(s[3], s[4], s[5])
     props.c = s[6]
     props.buoyancy = s[8]
     props.push = wp.vec3(s[9], s[10], s[11])
-    return props, s[7], s[12] != 0.0, s[13], wp.vec3(s[14], s[15], s[16]), wp.quat(s[17], s[18], s[19], s[20])
+    return props, s[7], s[12] != 0.0, s[13], wp.vec3(s[14], s[15], s[16])
 
 
 @wp.func(inline=True)
-def plan_directed(table: Any, ends: Any, k0: int, n_steps: int, n_turns: int, first_flame: int, start: wp.int64,
-                  dt: wp.float64, flames_in: FlameInputs, curves_in: Curves, offsets: wp.array(dtype=wp.vec3d),
-                  lane: int, lanes: int, planned: int):
+def plan_directed(table: Any, ends: Any, spins: Any, k0: int, n_steps: int, n_turns: int, first_flame: int,
+                  start: wp.int64, dt: wp.float64, flames_in: FlameInputs, curves_in: Curves,
+                  offsets: wp.array(dtype=wp.vec3d), lane: int, lanes: int, planned: int):
     """The inputs of the ``planned`` directed steps from the block's ``k0``-th on (its steps counted over its
-    flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's middle and its
-    base's pose at the step's end (:func:`~.direct.directed_step`), into ``table`` (packed,
-    :func:`pack_inputs`) and ``ends`` (the base's world translation, float64), ``planned`` entries each.
-    Every lane of a block then reads the step's entry instead of evaluating the curves itself."""
+    flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's middle
+    (:func:`~.direct.directed_params`) into ``table`` (packed, :func:`pack_inputs`), then its base's pose at
+    the step's end (:func:`~.direct.directed_pose`) into ``ends`` (the world translation, float64) and
+    ``spins`` (the rotation), ``planned`` entries each. Every lane of a block then reads the step's entries
+    instead of evaluating the curves itself. The parameters and the pose are worked out one after the other,
+    so that a lane holds the one or the other, not both: the plan sets the kernel's registers
+    (bench/NOTES.md). Every lane reaches every write (each a barrier), those without a step masked."""
     h = float(dt)
     for ahead in range(0, planned, lanes):
         j = ahead + lane
         k = k0 + j
         turn = k // n_steps
         ok = j < planned and turn < n_turns
+        flame = first_flame + turn
+        step = start + wp.int64(k - turn * n_steps)
+        slot = wp.where(ok, j, 0)
         entry = step_inputs()
-        end = wp.vec3d(0.0)
         if ok:
-            flame = first_flame + turn
-            step = start + wp.int64(k - turn * n_steps)
-            props, path, spin = directed_step(load_flame(flames_in, flame), curves_in, flame, step, dt)
+            props = directed_params(load_flame(flames_in, flame), curves_in, flame, step, dt)
             gain = h * props.inv_mass
             decay, drift = air_drag(props.drag, props.air, gain)
-            entry = pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift,
-                                spin)
-            end = offsets[flame] + path
-        slot = wp.where(ok, j, 0)
+            entry = pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift)
         wp.tile_scatter_masked(table, slot, entry, ok)
+        end, spin = wp.vec3d(0.0), wp.quat_identity()
+        if ok:
+            path, spin = directed_pose(curves_in, flame, step, dt)
+            end = offsets[flame] + path
         wp.tile_scatter_masked(ends, slot, end, ok)
+        wp.tile_scatter_masked(spins, slot, spin, ok)
 
 
 @functools.cache
@@ -293,6 +298,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         if wp.static(direction > 0):
             table = wp.tile_empty(shape=planned, dtype=step_inputs, storage="shared")
             ends = wp.tile_empty(shape=planned, dtype=wp.vec3d, storage="shared")
+            spins = wp.tile_empty(shape=planned, dtype=wp.quat, storage="shared")
         else:
             gates = wp.tile_empty(shape=GATE_STEPS, dtype=int, storage="shared")
         first_flame = block * turns
@@ -319,8 +325,8 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         px, pv = prefetch_matrix(), prefetch_matrix()
         n_turns = wp.min(turns, n_flames - first_flame)  # known at run time only, so the loop is never unrolled
         if wp.static(direction > 0 and turns > 1):  # every step of the call, planned once, out of the loops
-            plan_directed(table, ends, 0, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in, offsets,
-                          lane, lanes, planned)
+            plan_directed(table, ends, spins, 0, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
+                          offsets, lane, lanes, planned)
         for turn in range(n_turns):
             flame = first_flame + turn
             origin = wp.int64(flame) * wp.int64(n_points)  # its first point in x_points_out and v_points_out
@@ -345,9 +351,10 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     k = turn * n_steps + i
                     if wp.static(turns == 1):  # flames in turn planned every step before the loops
                         if k % planned == 0:
-                            plan_directed(table, ends, k, n_steps, n_turns, first_flame, start, dt, flames_in,
+                            plan_directed(table, ends, spins, k, n_steps, n_turns, first_flame, start, dt, flames_in,
                                           curves_in, offsets, lane, lanes, planned)
-                    props, gain, windy, decay, drift, spin = unpack_inputs(wp.tile_extract(table, k % planned))
+                    props, gain, windy, decay, drift = unpack_inputs(wp.tile_extract(table, k % planned))
+                    spin = wp.tile_extract(spins, k % planned)
                     end = wp.tile_extract(ends, k % planned)
                     shift = wp.vec3(end - base)
                     base = end
