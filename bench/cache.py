@@ -19,6 +19,12 @@ Raw write: the bytes of the finished file and its assets, written sequentially b
 ``fsync`` at the end: the disk's sequential write rate, the physical limit for writing those bytes (the
 export itself does not fsync).
 
+Cores: a machine's cores may not each do a core's work (two of them one physical core's threads, or a
+virtual machine's share), and the parallel writer can gain no more than the machine's cores can do at
+once. So the bench first runs a pure-Python loop alone, then in half as many and as many processes as
+there are cores at once, and reports each count's *effective cores*: the processes times the loop's time
+alone over their median time. That bounds the parallel case's ratio.
+
 Read back: both files' values at up to ``--check-frames`` frames (every frame of a short run) are hashed,
 every attribute of every prim; the JSON says whether they are the same. Peak memory is the largest
 resident set of the command's processes (``wait4``).
@@ -81,6 +87,26 @@ def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> 
         sys.exit(f"{PROG}: error: {' '.join(command)} failed: {errors[-1] if errors else proc.returncode}")
     return {"seconds": seconds, "cpu_s": usage.ru_utime + usage.ru_stime, "printed": printed[-1] if printed else "",
             "peak_rss": usage.ru_maxrss * 1024, "load_before": load}
+
+
+SPIN = "import time\nstart = time.perf_counter()\nx = 0\nfor i in range({}):\n    x += i\nprint(time.perf_counter() - start)"
+"""The effective cores' probe: a pure-Python loop of a given length that prints its own seconds."""
+
+
+def core_scaling(cores: int, loops: int = 20_000_000) -> dict:
+    """What the machine's cores do at once: :data:`SPIN` run alone, then in ``cores // 2`` and ``cores`` processes
+    started together; for each count, the processes' median seconds and its effective cores (the count times
+    the loop's seconds alone over that median)."""
+    counts = sorted({1, max(1, cores // 2), cores})
+    rows = []
+    for n in counts:
+        procs = [subprocess.Popen([sys.executable, "-c", SPIN.format(loops)], stdout=subprocess.PIPE, text=True)
+                 for _ in range(n)]
+        seconds = statistics.median(float(proc.communicate()[0]) for proc in procs)
+        rows.append({"processes": n, "median_s": seconds})
+    for row in rows:
+        row["effective_cores"] = row["processes"] * rows[0]["median_s"] / row["median_s"]
+    return {"loops": loops, "counts": rows}
 
 
 def export_bytes(path: Path) -> int:
@@ -228,14 +254,18 @@ def main(argv=None) -> dict:
                  jobs=args.jobs)
     out = out_dir_or_exit(args.out, PROG)
     work = out_dir_or_exit(args.work or tempfile.gettempdir(), PROG)
+    scaling = core_scaling(cores)
     rows = [measure(n, args, work) for n in args.flames]
-    doc = {"cpu": cpu_name(), "cores": cores, "versions": versions(), "device": args.device or "run's default",
-           "jobs": args.jobs, "frames_written": args.frames + 1, "runs": args.runs,
+    doc = {"cpu": cpu_name(), "cores": cores, "core_scaling": scaling, "versions": versions(),
+           "device": args.device or "run's default", "jobs": args.jobs, "frames_written": args.frames + 1,
+           "runs": args.runs,
            "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None, "rows": rows}
     doc["plot"] = None if (note := plot(doc, out / "cache.png")) else "cache.png"
     doc["notes"] = [note] if note else []
     print(f"{doc['cpu']} ({cores} cores): scene file to finished .usdc, {args.frames + 1} frames, "
           f"median of {args.runs} runs (min - max)")
+    print("  effective cores (a Python loop in " + ", ".join(f"{c['processes']}" for c in scaling["counts"]) +
+          " processes at once): " + ", ".join(f"{c['effective_cores']:.1f}" for c in scaling["counts"]))
     for r in rows:
         s, p, raw = r["cases"]["single"], r["cases"]["parallel"], r["raw_write"]
         print(f"  {r['flames']:>6} flames: one writer {s['median_s']:8.2f} s ({s['min_s']:.2f} - {s['max_s']:.2f}), "
