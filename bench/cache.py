@@ -89,7 +89,8 @@ def run_export(scene: Path, out: Path, jobs: int | None, device: str | None) -> 
             "peak_rss": usage.ru_maxrss * 1024, "load_before": load}
 
 
-SPIN = "import time\nstart = time.perf_counter()\nx = 0\nfor i in range({}):\n    x += i\nprint(time.perf_counter() - start)"
+SPIN = "import time\nstart = time.perf_counter()\nx = 0\nfor i in range({}):\n    x += i\n" \
+    "print(time.perf_counter() - start)"
 """The effective cores' probe: a pure-Python loop of a given length that prints its own seconds."""
 
 

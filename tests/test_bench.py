@@ -124,7 +124,8 @@ def test_cache_runs_both_writers_through_the_command_line_and_compares_their_fil
     assert doc["cores"] >= 1 and doc["cpu"] and doc["versions"]["usd"] and doc["jobs"] == 2
     scaling = doc["core_scaling"]["counts"]  # the loop alone, then in half the cores and every core at once
     assert [c["processes"] for c in scaling] == sorted({1, max(1, doc["cores"] // 2), doc["cores"]})
-    assert scaling[0]["effective_cores"] == 1.0 and all(0 < c["effective_cores"] <= c["processes"] * 1.5 for c in scaling)
+    assert scaling[0]["effective_cores"] == 1.0
+    assert all(0 < c["effective_cores"] <= c["processes"] * 1.5 for c in scaling)
     (row,) = doc["rows"]
     assert (row["flames"], row["frames_written"], row["flame_frames"], row["run_chooses_jobs"]) == (4, 4, 16, 1)
     assert row["same_read_back"] is True  # --jobs 2 wrote the file --jobs 1 wrote, as read back
