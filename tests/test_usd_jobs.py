@@ -48,7 +48,10 @@ def test_a_parallel_export_reads_back_as_the_single_writers(tmp_path, monkeypatc
     scene = scene()
     points = scene.cloth.width * scene.cloth.height
     flames_a_job = -(-scene.n_flames // 2)
-    monkeypatch.setattr(usd_jobs, "JOB_CLIP_BYTES", CLIP * flames_a_job * points * usd_jobs._BYTES_PER_POINT)
+    by_bytes = scene.motion is None  # clips of CLIP frames by their bytes (still), or by the fewest frames (moving)
+    monkeypatch.setattr(usd_jobs, "JOB_CLIP_BYTES", CLIP * flames_a_job * points * usd_jobs._BYTES_PER_POINT
+                        if by_bytes else 1)
+    monkeypatch.setattr(usd_jobs, "JOB_CLIP_MIN_FRAMES", 1 if by_bytes else CLIP)
     single = export(scene, tmp_path / f"single{suffix}", 1, clip_frames=clip_frames, velocities=True)
     parallel = export(scene, tmp_path / f"parallel{suffix}", 2, clip_frames=clip_frames, velocities=True)
     if suffix == ".usdz":

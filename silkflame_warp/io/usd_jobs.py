@@ -18,11 +18,12 @@ written beside a single writer's files (see :mod:`silkflame_warp.io.usd`)::
 
 With ``clip_frames`` the clips are that long and the file reads back, at every time, as a single
 writer's with the same ``clip_frames``. Without, ``F`` is chosen so that a job's open clip holds about
-:data:`JOB_CLIP_BYTES` of samples, and each job's light keys, over the whole run, are a sublayer of the
-main layer: the file reads back, at every time, as the single writer's one layer does (value clips
-interpolate across their boundaries as one layer does; the light keys are sparse, and a clip boundary
-between two keys would read a little differently). That layer of keys is the one part that grows with
-the frames: a light has a key at least every 32 frames, each about 40 bytes.
+:data:`JOB_CLIP_BYTES` of samples (at least :data:`JOB_CLIP_MIN_FRAMES` frames), and each job's light
+keys, over the whole run, are a sublayer of the main layer: the file reads back, at every time, as the
+single writer's one layer does (value clips interpolate across their boundaries as one layer does; the
+light keys are sparse, and a clip boundary between two keys would read a little differently). That layer
+of keys is the one part that grows with the frames: a light has a key at least every 32 frames, each
+about 40 bytes.
 
 It is still one commit: the jobs write only into the export's staging folder, the main process publishes
 it when every job has finished, as the single writer does, and a failure anywhere (a job's full disk, a
@@ -57,13 +58,18 @@ from .usd_frames import Assets, Parts, Samples, check_frame, check_temperatures
 from .usd_lights import LIGHT_ATTRIBUTES
 from .usd_looks import Atlas
 
-__all__ = ["JOB_CLIP_BYTES", "SLOTS", "ParallelUsdWriter"]
+__all__ = ["JOB_CLIP_BYTES", "JOB_CLIP_MIN_FRAMES", "SLOTS", "ParallelUsdWriter"]
 
 SLOTS = 6
 """Frames in flight at most: copied into shared memory and not yet written by every job."""
-JOB_CLIP_BYTES = 64 * 2**20
+JOB_CLIP_BYTES = 16 * 2**20
 """Without ``clip_frames``, about how many bytes of samples a job's open clip holds (16 a point a frame): its
-memory, and the save left at the end of the run."""
+memory, and the save left at the end of the run. Sixteen jobs writing 16 MiB clips finish a 4,096-flame export
+about a tenth sooner than with 64 MiB ones (bench/NOTES.md); a clip has at least :data:`JOB_CLIP_MIN_FRAMES`."""
+JOB_CLIP_MIN_FRAMES = 20
+"""Without ``clip_frames``, the fewest frames a job's clip holds: each clip declares its job's attributes anew,
+a cost per clip that fewer frames would not spread (two jobs of 2,048 flames: 5-frame clips are slower than
+20-frame ones)."""
 _BYTES_PER_POINT = 16  # points (12), and a share of the extents, velocities and heat primvars
 _TIMEOUT = 10.0  # seconds a stopped job has to end before it is killed
 
@@ -108,7 +114,8 @@ class ParallelUsdWriter(UsdWriter):
         bounds = np.linspace(0, len(self._offsets), len(self._pool) + 1).round().astype(int)
         ranges = list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
         largest = max(stop - start for start, stop in ranges)
-        frames = self._clips.frames or max(1, JOB_CLIP_BYTES // (largest * self._topology.n_points * _BYTES_PER_POINT))
+        frames = self._clips.frames or max(JOB_CLIP_MIN_FRAMES,
+                                           JOB_CLIP_BYTES // (largest * self._topology.n_points * _BYTES_PER_POINT))
         self._plans = [self._plan(k, start, stop, frames) for k, (start, stop) in enumerate(ranges)]
         self._pool.start(self._plans)
 
