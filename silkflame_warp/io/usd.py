@@ -272,10 +272,18 @@ class UsdWriter(FrameWriter):
     def _declare(self, animated: list[dict[str, Sdf.Path]], colliders: list[dict[str, Sdf.Path]],
                  bases: list[Sdf.Path]) -> list[tuple[Sdf.Path, Sdf.ValueTypeName]]:
         """The time-sampled attributes of flames' ``animated``, ``colliders`` and ``bases`` ops, each with its
-        value type: what value clips declare."""
+        value type: what value clips declare. A flame's attribute has the type of the first flame's of its
+        name (the flames after the first may not be copied yet: :meth:`_copy_flames`)."""
         root = self._stage.GetRootLayer()
-        sampled = [attr for attrs in [*animated, *colliders] for attr in attrs.values()]
-        return [(attr, root.GetAttributeAtPath(attr).typeName) for attr in [*sampled, *bases]]
+
+        def kind(path: Sdf.Path) -> Sdf.ValueTypeName:
+            return root.GetAttributeAtPath(path).typeName
+
+        kinds = {name: kind(path) for name, path in self._animated[0].items()}
+        op_kinds = {path.name: kind(path) for pair in self._bases.ops[0] for path in pair}  # translate, orient
+        return [(attr, kinds[name]) for attrs in animated for name, attr in attrs.items()] + \
+            [(attr, kind(attr)) for attrs in colliders for attr in attrs.values()] + \
+            [(attr, op_kinds[attr.name]) for attr in bases]
 
     def _begin(self) -> None:
         """Get ready for the first frame: here, one :class:`Samples` for every flame."""
@@ -373,7 +381,9 @@ class UsdWriter(FrameWriter):
         looks = UsdGeom.Scope.Define(stage, ROOT.AppendChild(LOOKS)).GetPath()
         materials = self._looks.define(stage, looks, self._names, self._topology.uvs, self._asset)
         self._define_flame(stage, 0, self._names[0], int(self._looks.textures[0]), materials[0])
-        self._copy_flames(stage.GetRootLayer(), [material.GetPath() for material in materials])
+        self._materials = [material.GetPath() for material in materials]
+        self._name_flames()
+        self._copy_flames(stage.GetRootLayer(), range(1, len(self._names)))
         self._colliders.define(stage, ROOT.AppendChild(COLLIDERS))
         if self._ground:
             self._define_ground(stage, looks.AppendChild(GROUND))
@@ -417,34 +427,52 @@ class UsdWriter(FrameWriter):
         animated.update(self._looks.animate(primvars, st, material))
         self._animated.append(animated)
 
-    def _copy_flames(self, layer: Sdf.Layer, materials: list[Sdf.Path]) -> None:
-        """Every flame after the first: a copy of the first's specs (its mesh and light), then what is its own, its
-        offset (or its sampled base ops), its texture and its ``st``, and its material, all in one change block.
-        The Usd API defining each flame in turn would recompose the stage after every prim and every attribute,
-        at a cost that grows with the prims already there; a copy is one edit of the layer, and the stage
-        recomposes once, at the end: the same layer, in time linear in the flames (bench/NOTES.md)."""
-        first = ROOT.AppendChild(self._names[0])
-        first_light = ROOT.AppendChild(f"{self._names[0]}{LIGHT_SUFFIX}")
+    def _moved(self, flame: int):
+        """The function that maps a path of the first flame's (its mesh, its light, its material) to flame
+        ``flame``'s."""
+        first, first_light = ROOT.AppendChild(self._names[0]), ROOT.AppendChild(f"{self._names[0]}{LIGHT_SUFFIX}")
+        mesh, light = ROOT.AppendChild(self._names[flame]), ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")
+        first_material, material = self._materials[0], self._materials[flame]
+
+        def moved(path: Sdf.Path) -> Sdf.Path:
+            return path.ReplacePrefix(first, mesh).ReplacePrefix(first_light, light).ReplacePrefix(first_material,
+                                                                                                   material)
+        return moved
+
+    def _flame_prims(self, flame: int) -> list[Sdf.Path]:
+        """Flame ``flame``'s prims: its mesh, and its light if it has one."""
+        mesh = ROOT.AppendChild(self._names[flame])
+        return [mesh, ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")] if self._lights else [mesh]
+
+    def _name_flames(self) -> None:
+        """The time-sampled attributes (:attr:`_animated`) and sampled base ops of every flame after the first:
+        its paths of the first's."""
+        for flame in range(1, len(self._names)):
+            moved = self._moved(flame)
+            self._bases.name(flame, moved)
+            self._animated.append({name: moved(path) for name, path in self._animated[0].items()})
+
+    def _copy_flames(self, layer: Sdf.Layer, flames) -> None:
+        """Flames ``flames`` (after the first): each a copy of the first's specs (its mesh and light), then what
+        is its own, its offset (or its sampled base ops), its texture and its ``st``, and its material, all in
+        one change block. The Usd API defining each flame in turn would recompose the stage after every prim
+        and every attribute, at a cost that grows with the prims already there; a copy is one edit of the
+        layer, and the stage recomposes once, at the end: the same layer, in time linear in the flames
+        (bench/NOTES.md)."""
+        first = self._flame_prims(0)
         with Sdf.ChangeBlock():
-            for flame in range(1, len(self._names)):
-                mesh = ROOT.AppendChild(self._names[flame])
-                light = ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")
-
-                def moved(path: Sdf.Path, mesh=mesh, light=light, material=materials[flame]) -> Sdf.Path:
-                    return path.ReplacePrefix(first, mesh).ReplacePrefix(first_light, light) \
-                        .ReplacePrefix(materials[0], material)
-
-                Sdf.CopySpec(layer, first, layer, mesh)
-                if self._lights:
-                    Sdf.CopySpec(layer, first_light, layer, light)
-                self._bases.copy(layer, flame, [mesh, light] if self._lights else [mesh], moved)
+            for flame in flames:
+                prims = self._flame_prims(flame)
+                for source, prim in zip(first, prims):
+                    Sdf.CopySpec(layer, source, layer, prim)
+                self._bases.copy(layer, flame, prims)
                 texture = int(self._looks.textures[flame])
+                mesh = prims[0]
                 layer.GetAttributeAtPath(mesh.AppendProperty("primvars:st")).default = \
                     self._looks.st(self._topology.uvs, texture)
                 layer.GetAttributeAtPath(mesh.AppendProperty("primvars:silkflame:texture")).default = texture
                 layer.GetRelationshipAtPath(mesh.AppendProperty("material:binding")).targetPathList.explicitItems = \
-                    [materials[flame]]
-                self._animated.append({name: moved(path) for name, path in self._animated[0].items()})
+                    [self._materials[flame]]
 
 
 def _export_ids(path: Path) -> set[str] | None:

@@ -57,12 +57,16 @@ class Bases:
         orient = xformable.AddOrientOp(UsdGeom.XformOp.PrecisionFloat)
         self.ops[index].append((translate.GetAttr().GetPath(), orient.GetAttr().GetPath()))
 
-    def copy(self, layer: Sdf.Layer, index: int, xformables: list[Sdf.Path], moved) -> None:
-        """Flame ``index``'s base ops on the prims ``xformables`` (its mesh, its light), copies of flame 0's:
-        its offset as their translate ops' value, or, for moving flames, its sampled ops (``moved`` maps a
-        path of flame 0's to this flame's)."""
+    def name(self, index: int, moved) -> None:
+        """Flame ``index``'s sampled ops, for moving flames: flame 0's, each path mapped by ``moved`` to this
+        flame's."""
         if self.moving:
             self.ops[index] = [(moved(translate), moved(orient)) for translate, orient in self.ops[0]]
+
+    def copy(self, layer: Sdf.Layer, index: int, xformables: list[Sdf.Path]) -> None:
+        """Flame ``index``'s base ops on the prims ``xformables`` (its mesh, its light), copies of flame 0's:
+        for still flames, its offset as their translate ops' value (moving flames' ops are sampled)."""
+        if self.moving:
             return
         offset = Gf.Vec3d(*self._offsets[index].tolist())
         for prim in xformables:

@@ -41,6 +41,7 @@ import os
 import signal
 import sys
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from pathlib import Path
@@ -58,7 +59,7 @@ from .usd_frames import Assets, Parts, Samples, check_frame, check_temperatures
 from .usd_lights import LIGHT_ATTRIBUTES
 from .usd_looks import Atlas
 
-__all__ = ["JOB_CLIP_BYTES", "JOB_CLIP_MIN_FRAMES", "SLOTS", "ParallelUsdWriter"]
+__all__ = ["COPY_CHUNK", "JOB_CLIP_BYTES", "JOB_CLIP_MIN_FRAMES", "SLOTS", "ParallelUsdWriter"]
 
 SLOTS = 6
 """Frames in flight at most: copied into shared memory and not yet written by every job."""
@@ -70,6 +71,9 @@ JOB_CLIP_MIN_FRAMES = 20
 """Without ``clip_frames``, the fewest frames a job's clip holds: each clip declares its job's attributes anew,
 a cost per clip that fewer frames would not spread (two jobs of 2,048 flames: 5-frame clips are slower than
 20-frame ones)."""
+COPY_CHUNK = 64
+"""Flames the main layer's copies (:meth:`UsdWriter._copy_flames`) take at a time while the main process
+waits for the jobs: about 30 ms of it."""
 _BYTES_PER_POINT = 16  # points (12), and a share of the extents, velocities and heat primvars
 _TIMEOUT = 10.0  # seconds a stopped job has to end before it is killed
 
@@ -108,6 +112,25 @@ class ParallelUsdWriter(UsdWriter):
         except BaseException:
             self._pool.stop()
             raise
+
+    def _copy_flames(self, layer: Sdf.Layer, flames) -> None:
+        """Put off the copies of ``flames``' specs (see :meth:`UsdWriter._copy_flames`): their prims are declared
+        now, empty and in their order, and filled :data:`COPY_CHUNK` flames at a time while the main process
+        waits for the jobs (:meth:`_copy_some`), the rest before the main layer is composed. The jobs' plans
+        hold paths only, and every path is the first flame's moved, so the frames need not wait for them."""
+        with Sdf.ChangeBlock():
+            for flame in flames:
+                for prim in self._flame_prims(flame):
+                    Sdf.CreatePrimInLayer(layer, prim)
+        self._uncopied = list(flames)
+
+    def _copy_some(self) -> bool:
+        """Copy the next :data:`COPY_CHUNK` of the flames put off; whether there were any."""
+        if not self._uncopied:
+            return False
+        chunk, self._uncopied = self._uncopied[:COPY_CHUNK], self._uncopied[COPY_CHUNK:]
+        super()._copy_flames(self._stage.GetRootLayer(), chunk)
+        return True
 
     def _begin(self) -> None:
         """Tell every job its flames and what to write of them."""
@@ -161,7 +184,7 @@ class ParallelUsdWriter(UsdWriter):
         poses = check_bases(bases, shape[0], self._bases.moving)
         if poses is not None:
             arrays["translation"], arrays["rotation"] = poses
-        self._pool.put(arrays, self._colliders.check_frame(colliders))
+        self._pool.put(arrays, self._colliders.check_frame(colliders), idle=self._copy_some)
         self._n_frames += 1
 
     def abort(self) -> None:
@@ -172,7 +195,9 @@ class ParallelUsdWriter(UsdWriter):
 
     def _finish_samples(self) -> None:
         """Wait for every job to save its clips, then compose them: a clip set a job, and the light keys' layers."""
-        finished = self._pool.finish()
+        finished = self._pool.finish(idle=self._copy_some)
+        while self._copy_some():
+            pass
         root, prim = self._stage.GetRootLayer(), self._stage.GetPrimAtPath(ROOT)
         manifest = []
         self.job_rss = [rss for _, _, rss in finished]
@@ -311,8 +336,9 @@ class _Pool:
         for conn, plan in zip(self._conns, plans):
             self._send(conn, ("plan", plan))
 
-    def put(self, arrays: dict[str, np.ndarray], colliders) -> None:
-        """Copy one frame into a free slot (waiting for one) and tell every job; job 0 takes the colliders."""
+    def put(self, arrays: dict[str, np.ndarray], colliders, idle: Callable[[], bool] | None = None) -> None:
+        """Copy one frame into a free slot (waiting for one) and tell every job; job 0 takes the colliders.
+        While waiting, ``idle()`` is called for as long as it says it did some work."""
         if self._slots is None:
             self._slots = _Slots.like(arrays)
             for conn in self._conns:
@@ -321,20 +347,20 @@ class _Pool:
             raise ParamError("velocities: a parallel writer takes them with every frame or with none")
         self._receive(timeout=0.0)  # a job's failure, as soon as it is known
         while not self._free:
-            self._receive()
+            self._receive(timeout=0.0 if idle is not None and idle() else None)
         slot = self._free.pop()
         self._slots.put(slot, arrays)
         for k, conn in enumerate(self._conns):
             self._send(conn, ("frame", slot, colliders if k == 0 else None))
         self._pending[slot] = len(self._conns)
 
-    def finish(self) -> list[tuple]:
-        """Tell every job to save its last clips and wait until all have: what each one's :meth:`_Job.finish`
-        gives."""
+    def finish(self, idle: Callable[[], bool] | None = None) -> list[tuple]:
+        """Tell every job to save its last clips and wait until all have (calling ``idle`` as :meth:`put`
+        does): what each one's :meth:`_Job.finish` gives."""
         for conn in self._conns:
             self._send(conn, ("finish",))
         while len(self._finished) < len(self._conns):
-            self._receive()
+            self._receive(timeout=0.0 if idle is not None and idle() else None)
         finished = [self._finished[k] for k in range(len(self._conns))]
         self.stop()  # their files are saved: what is left of them is their interpreters' exit
         return finished
