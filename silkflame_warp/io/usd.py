@@ -435,8 +435,9 @@ class UsdWriter(FrameWriter):
         first_material, material = self._materials[0], self._materials[flame]
 
         def moved(path: Sdf.Path) -> Sdf.Path:
-            return path.ReplacePrefix(first, mesh).ReplacePrefix(first_light, light).ReplacePrefix(first_material,
-                                                                                                   material)
+            path = path.ReplacePrefix(first, mesh).ReplacePrefix(first_light, light)
+            return path.ReplacePrefix(first_material, material)
+
         return moved
 
     def _flame_prims(self, flame: int) -> list[Sdf.Path]:
@@ -446,7 +447,7 @@ class UsdWriter(FrameWriter):
 
     def _name_flames(self) -> None:
         """The time-sampled attributes (:attr:`_animated`) and sampled base ops of every flame after the first:
-        its paths of the first's."""
+        the first flame's, moved to it (:meth:`_moved`). Nothing is written."""
         for flame in range(1, len(self._names)):
             moved = self._moved(flame)
             self._bases.name(flame, moved)
