@@ -1,9 +1,11 @@
 """A USD export written by several processes at once: :class:`ParallelUsdWriter`.
 
-The main process builds the stage as :class:`~silkflame_warp.io.usd.UsdWriter` does and starts ``jobs``
-worker processes (``spawn``), each owning a contiguous range of the flames. Every frame is copied into
-shared memory (:data:`SLOTS` frames at most in flight: the caller waits while the jobs are that far
-behind, so memory does not grow with the frames), and each job writes its flames' samples from there
+The main process builds the stage as :class:`~silkflame_warp.io.usd.UsdWriter` does (but for the copies
+of the flames after the first, which it makes while it waits for the jobs:
+:meth:`ParallelUsdWriter._copy_flames`) and starts ``jobs`` worker processes (``spawn``), each owning a
+contiguous range of the flames. Every frame is copied into shared memory (:data:`SLOTS` frames at most
+in flight: the caller waits while the jobs are that far behind, so memory does not grow with the
+frames), and each job writes its flames' samples from there
 through the single writer's own code (:class:`~silkflame_warp.io.usd_frames.Samples`) into value clips of
 its own, saving and releasing each clip as soon as it is full. On :meth:`~ParallelUsdWriter.close` the
 jobs save their last clips, and the main layer composes them: one clip set a job on ``/Flames``
