@@ -52,6 +52,7 @@ def test_a_parallel_export_reads_back_as_the_single_writers(tmp_path, monkeypatc
     monkeypatch.setattr(usd_jobs, "JOB_CLIP_BYTES", CLIP * flames_a_job * points * usd_jobs._BYTES_PER_POINT
                         if by_bytes else 1)
     monkeypatch.setattr(usd_jobs, "JOB_CLIP_MIN_FRAMES", 1 if by_bytes else CLIP)
+    monkeypatch.setattr(usd_jobs, "COPY_CHUNK", 3)  # the main layer's copies in several goes, between frames
     single = export(scene, tmp_path / f"single{suffix}", 1, clip_frames=clip_frames, velocities=True)
     parallel = export(scene, tmp_path / f"parallel{suffix}", 2, clip_frames=clip_frames, velocities=True)
     if suffix == ".usdz":
