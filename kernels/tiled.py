@@ -349,7 +349,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                 windy = False
                 if wp.static(direction > 0):  # the step's entry of the table, its planned steps a lane each
                     k = turn * n_steps + i
-                    if wp.static(turns == 1):  # flames in turn planned every step before the loops
+                    if wp.static(turns == 1):  # one flame a block plans here; flames in turn did before the loops
                         if k % planned == 0:
                             plan_directed(table, ends, spins, k, n_steps, n_turns, first_flame, start, dt, flames_in,
                                           curves_in, offsets, lane, lanes, planned)

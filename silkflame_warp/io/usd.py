@@ -267,7 +267,6 @@ class UsdWriter(FrameWriter):
         except BaseException:
             self._staging.discard()
             raise
-        self._declared = self._declare(self._animated, self._colliders.attrs, self._bases.paths)
 
     def _declare(self, animated: list[dict[str, Sdf.Path]], colliders: list[dict[str, Sdf.Path]],
                  bases: list[Sdf.Path]) -> list[tuple[Sdf.Path, Sdf.ValueTypeName]]:
@@ -287,8 +286,9 @@ class UsdWriter(FrameWriter):
 
     def _begin(self) -> None:
         """Get ready for the first frame: here, one :class:`Samples` for every flame."""
+        declared = self._declare(self._animated, self._colliders.attrs, self._bases.paths)
         self._samples = Samples(self.path, self._topology.n_points, self._parts, frame_dt=self._frame_dt,
-                                clips=self._clips, animated=self._animated, declared=self._declared,
+                                clips=self._clips, animated=self._animated, declared=declared,
                                 assets=self._asset, main=self._stage.GetRootLayer())
 
     # ----------------------------------------------------------------------------- public API
@@ -430,8 +430,7 @@ class UsdWriter(FrameWriter):
     def _moved(self, flame: int):
         """The function that maps a path of the first flame's (its mesh, its light, its material) to flame
         ``flame``'s."""
-        first, first_light = ROOT.AppendChild(self._names[0]), ROOT.AppendChild(f"{self._names[0]}{LIGHT_SUFFIX}")
-        mesh, light = ROOT.AppendChild(self._names[flame]), ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")
+        (first, first_light), (mesh, light) = self._paths(0), self._paths(flame)
         first_material, material = self._materials[0], self._materials[flame]
 
         def moved(path: Sdf.Path) -> Sdf.Path:
@@ -440,10 +439,14 @@ class UsdWriter(FrameWriter):
 
         return moved
 
+    def _paths(self, flame: int) -> tuple[Sdf.Path, Sdf.Path]:
+        """Flame ``flame``'s mesh and light paths (the light's whether it has one or not)."""
+        return ROOT.AppendChild(self._names[flame]), ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")
+
     def _flame_prims(self, flame: int) -> list[Sdf.Path]:
         """Flame ``flame``'s prims: its mesh, and its light if it has one."""
-        mesh = ROOT.AppendChild(self._names[flame])
-        return [mesh, ROOT.AppendChild(f"{self._names[flame]}{LIGHT_SUFFIX}")] if self._lights else [mesh]
+        mesh, light = self._paths(flame)
+        return [mesh, light] if self._lights else [mesh]
 
     def _name_flames(self) -> None:
         """The time-sampled attributes (:attr:`_animated`) and sampled base ops of every flame after the first:

@@ -349,7 +349,7 @@ class _Pool:
             raise ParamError("velocities: a parallel writer takes them with every frame or with none")
         self._receive(timeout=0.0)  # a job's failure, as soon as it is known
         while not self._free:
-            self._receive(timeout=0.0 if idle is not None and idle() else None)
+            self._wait(idle)
         slot = self._free.pop()
         self._slots.put(slot, arrays)
         for k, conn in enumerate(self._conns):
@@ -362,7 +362,7 @@ class _Pool:
         for conn in self._conns:
             self._send(conn, ("finish",))
         while len(self._finished) < len(self._conns):
-            self._receive(timeout=0.0 if idle is not None and idle() else None)
+            self._wait(idle)
         finished = [self._finished[k] for k in range(len(self._conns))]
         self.stop()  # their files are saved: what is left of them is their interpreters' exit
         return finished
@@ -390,6 +390,10 @@ class _Pool:
         except OSError:  # the job has ended: say why, if it told
             self._receive(timeout=_TIMEOUT)
             raise self._ended(self._conns.index(conn)) from None
+
+    def _wait(self, idle: Callable[[], bool] | None) -> None:
+        """Take the jobs' messages: at once, if ``idle()`` did some work, else waiting for one."""
+        self._receive(timeout=0.0 if idle is not None and idle() else None)
 
     def _receive(self, timeout: float | None = None) -> None:
         """Take the jobs' messages (waiting up to ``timeout`` seconds for one, None: as long as it takes)."""
