@@ -294,15 +294,16 @@ def flame_inputs(control, lo: int = 0, hi: int | None = None) -> FlameInputs:
 def world_positions(
     # Model:
     offsets: wp.array(dtype=wp.vec3d),
+    per_flame: int,
     # Data in:
-    x_in: wp.array2d(dtype=wp.vec3),
+    x_in: wp.array(dtype=wp.float32),
     # Data out:
-    world_out: wp.array2d(dtype=wp.vec3),
+    world_out: wp.array(dtype=wp.float32),
 ):
     """``world = x + offsets[flame]``, added in float64 and rounded once to float32 (NumPy's
-    ``(x + offsets).astype(float32)``, bit for bit)."""
-    flame, point = wp.tid()
-    p = x_in[flame, point]
-    o = offsets[flame]
-    world_out[flame, point] = wp.vec3(wp.float32(wp.float64(p[0]) + o[0]), wp.float32(wp.float64(p[1]) + o[1]),
-                                      wp.float32(wp.float64(p[2]) + o[2]))
+    ``(x + offsets).astype(float32)``, bit for bit), over the positions' numbers as one flat array of
+    ``per_flame`` (three a point) a flame: a lane a number, so that a warp's store is 128 contiguous
+    bytes, whole lines where the output is host memory the device writes over the host link."""
+    k = wp.tid()
+    o = offsets[k // per_flame]
+    world_out[k] = wp.float32(wp.float64(x_in[k]) + o[k % 3])

@@ -389,9 +389,10 @@ class Simulator:
         return self._read("world", self.state.x, fill=self._add_bases)  # on CUDA, added on the device
 
     def _add_bases(self, world: wp.array, lo: int, hi: int) -> None:
-        """``world = x + base`` for flames ``lo`` to ``hi``, on the device."""
-        wp.launch(world_positions, dim=world.shape, inputs=[self.control.base[lo:hi], self.state.x[lo:hi]],
-                  outputs=[world], device=self.device)
+        """``world = x + base`` for flames ``lo`` to ``hi``, on the device, a number a lane."""
+        flat = world.view(wp.float32).flatten()
+        wp.launch(world_positions, dim=flat.shape, inputs=[self.control.base[lo:hi], 3 * self.model.n_points,
+                  self.state.x[lo:hi].view(wp.float32).flatten()], outputs=[flat], device=self.device)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
@@ -406,7 +407,7 @@ class Simulator:
         if self.device.is_cpu:
             return host_copy(array)
         if name not in self._readers:
-            self._readers[name] = ReadBack.capture(array, fill)
+            self._readers[name] = ReadBack(array, fill)
         host = self._readers[name].read()
         self._check_finite()
         return host
