@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Vt
 
-from ..core.look import Look, heat_opacity, heat_tint, reference_speed
+from ..core.look import Look, heat_opacity, heat_tint, reference_speed, texture_colours
 from ..core.params import ParamError, check_real
 from ..core.topology import Topology
 from ..textures import N_FLAME_TEXTURES
@@ -63,9 +63,10 @@ class Parts:
 
     @classmethod
     def build(cls, look: Look, topology: Topology, offsets: np.ndarray, frame_dt: float, moving: bool,
-              ops: list | None = None) -> Parts:
+              ops: list | None = None, colours: np.ndarray | None = None) -> Parts:
         """The parts for flames at ``offsets`` with ``look`` (see :class:`~silkflame_warp.io.usd.UsdWriter`);
-        ``ops`` as :class:`Bases` takes them.
+        ``ops`` as :class:`Bases` takes them, ``colours`` as :class:`Lights` does (None: the textures' own,
+        worked out from their images).
 
         Raises:
             ParamError: Bad textures, light intensity, heat base temperatures or collider types.
@@ -75,7 +76,10 @@ class Parts:
         speed_ref = reference_speed(topology.cloth)  # s_ref of sequencing and the lights, m/s
         looks = Looks(textures, look.textured, look.sequencing, look.sequence_encoding, frame_dt, speed_ref)
         intensity = check_real("light_intensity", look.light_intensity, 0.0)
-        lights = Lights(textures, intensity, topology.cloth, speed_ref) if look.lights else None
+        lights = None
+        if look.lights:
+            lights = Lights(texture_colours(textures) if colours is None else colours, intensity, topology.cloth,
+                            speed_ref)
         heat_base = None if look.heat_base is None else _check_heat_base(look.heat_base, n)
         return cls(looks, lights, Bases(offsets, moving, frame_dt, ops), Colliders(look.colliders), heat_base)
 

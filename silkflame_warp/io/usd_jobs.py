@@ -158,7 +158,8 @@ class ParallelUsdWriter(UsdWriter):
         return _Plan(
             start=start, stop=stop, path=self.path, assets=self._asset, topology=self._topology, look=look,
             offsets=self._offsets[start:stop], frame_dt=self._frame_dt, moving=self._bases.moving,
-            atlas=self._looks.atlas, animated=[_strings(attrs) for attrs in animated],
+            atlas=self._looks.atlas, colours=None if self._lights is None else self._lights.colours[start:stop],
+            animated=[_strings(attrs) for attrs in animated],
             ops=[[(str(t), str(o)) for t, o in flame] for flame in ops],
             colliders=[_strings(attrs) for attrs in colliders],
             declared=_typed_strings([(a, t) for a, t in declared if a not in lights]),
@@ -229,6 +230,7 @@ class _Plan:
     frame_dt: float
     moving: bool
     atlas: Atlas | None
+    colours: np.ndarray | None  # the lights' colours (so that a job need not load the textures); None: no lights
     animated: list[dict[str, str]]
     ops: list[list[tuple[str, str]]]
     colliders: list[dict[str, str]]
@@ -467,7 +469,7 @@ class _Job:
     def __init__(self, plan: _Plan) -> None:
         self.start, self.stop, self._path = plan.start, plan.stop, plan.path
         ops = [[(Sdf.Path(t), Sdf.Path(o)) for t, o in flame] for flame in plan.ops]
-        parts = Parts.build(plan.look, plan.topology, plan.offsets, plan.frame_dt, plan.moving, ops)
+        parts = Parts.build(plan.look, plan.topology, plan.offsets, plan.frame_dt, plan.moving, ops, plan.colours)
         if plan.atlas is not None:
             parts.looks.use_atlas(plan.atlas, plan.topology.uvs)
         parts.colliders.attrs = [{name: Sdf.Path(p) for name, p in attrs.items()} for attrs in plan.colliders]

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdLux
 
-from ..core.look import flame_lights, light_radius, texture_colours
+from ..core.look import flame_lights, light_radius
 from ..core.params import Cloth
 from .usd_keys import LinearKeys
 
@@ -32,18 +32,22 @@ class Lights:
     values, which costs a third of three.
 
     Args:
-        textures: ``(n_flames,)`` texture index of each flame (its light's base colour).
+        colours: ``(n_flames, 3)`` each light's base colour, its flame texture's
+            (:func:`~silkflame_warp.core.look.texture_colours`).
         intensity: The lights' intensity at the brightest, >= 0.
         cloth: The flames' cloth (the lights' radius).
         reference_speed: ``s_ref`` of the light rule, m/s.
+
+    Attributes:
+        colours: The base colours.
     """
 
-    def __init__(self, textures: np.ndarray, intensity: float, cloth: Cloth, reference_speed: float) -> None:
-        self._colour = texture_colours(textures)
+    def __init__(self, colours: np.ndarray, intensity: float, cloth: Cloth, reference_speed: float) -> None:
+        self.colours = colours
         self._intensity, self._radius, self._reference_speed = intensity, light_radius(cloth), reference_speed
         tolerance = [LIGHT_TOLERANCE["light_translate"]] * 3 + [LIGHT_TOLERANCE["intensity"] * intensity or 1.0] \
             + [LIGHT_TOLERANCE["color"]] * 3
-        self._keys = LinearKeys(len(textures), 7, tolerance)  # position, intensity, colour
+        self._keys = LinearKeys(len(colours), 7, tolerance)  # position, intensity, colour
 
     def define(self, stage: Usd.Stage, path: Sdf.Path, place: Callable[[UsdGeom.Xformable], None]) \
             -> dict[str, Sdf.Path]:
@@ -74,7 +78,7 @@ class Lights:
             heat: ``(n_flames, n_points)`` heat fractions, or None without heat.
         """
         fraction = None if heat is None else heat.mean(axis=1)
-        centroid, intensity, colour = flame_lights(positions, speed, self._colour, self._intensity,
+        centroid, intensity, colour = flame_lights(positions, speed, self.colours, self._intensity,
                                                    self._reference_speed, fraction)
         self._set(layer, animated, self._keys.push(frame, np.concatenate([centroid, intensity[:, None], colour],
                                                                          axis=1)))
