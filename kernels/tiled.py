@@ -125,40 +125,61 @@ def unpack_inputs(s: step_inputs):
     return props, s[7], s[12] != 0.0, s[13], wp.vec3(s[14], s[15], s[16])
 
 
+@wp.func
+def directed_entry(flames_in: FlameInputs, curves_in: Curves, flame: int, step: wp.int64, dt: wp.float64,
+                   h: float) -> step_inputs:
+    """Flame ``flame``'s table entry for step ``step``: its parameters at the step's middle, packed."""
+    props = directed_params(load_flame(flames_in, flame), curves_in, flame, step, dt)
+    gain = h * props.inv_mass
+    decay, drift = air_drag(props.drag, props.air, gain)
+    return pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift)
+
+
 @wp.func(inline=True)
 def plan_directed(table: Any, ends: Any, spins: Any, k0: int, n_steps: int, n_turns: int, first_flame: int,
                   start: wp.int64, dt: wp.float64, flames_in: FlameInputs, curves_in: Curves,
-                  offsets: wp.array(dtype=wp.vec3d), lane: int, lanes: int, planned: int):
+                  offsets: wp.array(dtype=wp.vec3d), lane: int, lanes: int, planned: int, side: bool):
     """The inputs of the ``planned`` directed steps from the block's ``k0``-th on (its steps counted over its
     flames in turn, ``n_steps`` each), a step per lane: each flame's parameters at the step's middle
     (:func:`~.direct.directed_params`) into ``table`` (packed, :func:`pack_inputs`), then its base's pose at
     the step's end (:func:`~.direct.directed_pose`) into ``ends`` (the world translation, float64) and
     ``spins`` (the rotation), ``planned`` entries each. Every lane of a block then reads the step's entries
-    instead of evaluating the curves itself. The parameters and the pose are worked out one after the other,
-    so that a lane holds the one or the other, not both: the plan sets the kernel's registers
-    (bench/NOTES.md). Every lane reaches every write (each a barrier), those without a step masked."""
+    instead of evaluating the curves itself. A lane holds a step's parameters or its pose, not both (the plan
+    sets the kernel's registers: bench/NOTES.md): it works out its step's parameters, then its pose; or, with
+    ``side`` (a compile-time choice, for blocks of at least ``2 * planned`` lanes), the ``2 * planned`` tasks
+    (every step's parameters, then every step's pose) go to the lanes a task each, so that both take one
+    pass of curve latency. Every lane reaches every write (each a barrier), those without a task masked."""
     h = float(dt)
-    for ahead in range(0, planned, lanes):
-        j = ahead + lane
+    tasks = wp.where(side, 2 * planned, planned)  # side: every step's parameters, then every step's pose
+    for ahead in range(0, tasks, lanes):
+        task = ahead + lane
+        posing = side and task >= planned
+        j = wp.where(posing, task - planned, task)
         k = k0 + j
         turn = k // n_steps
-        ok = j < planned and turn < n_turns
+        ok = task < tasks and turn < n_turns
         flame = first_flame + turn
         step = start + wp.int64(k - turn * n_steps)
         slot = wp.where(ok, j, 0)
         entry = step_inputs()
-        if ok:
-            props = directed_params(load_flame(flames_in, flame), curves_in, flame, step, dt)
-            gain = h * props.inv_mass
-            decay, drift = air_drag(props.drag, props.air, gain)
-            entry = pack_inputs(props, gain, wind_is_on(step, dt, props.phase, props.on, props.off), decay, drift)
-        wp.tile_scatter_masked(table, slot, entry, ok)
-        end, spin = wp.vec3d(0.0), wp.quat_identity()
-        if ok:
-            path, spin = directed_pose(curves_in, flame, step, dt)
-            end = offsets[flame] + path
-        wp.tile_scatter_masked(ends, slot, end, ok)
-        wp.tile_scatter_masked(spins, slot, spin, ok)
+        if side:  # a task a lane: the parameters or the pose
+            end, spin = wp.vec3d(0.0), wp.quat_identity()
+            if ok and not posing:
+                entry = directed_entry(flames_in, curves_in, flame, step, dt, h)
+            elif ok:
+                path, spin = directed_pose(curves_in, flame, step, dt)
+                end = offsets[flame] + path
+            wp.tile_scatter_masked(table, slot, entry, ok and not posing)
+        else:  # a step a lane: its parameters, then its pose
+            if ok:
+                entry = directed_entry(flames_in, curves_in, flame, step, dt, h)
+            wp.tile_scatter_masked(table, slot, entry, ok)
+            end, spin = wp.vec3d(0.0), wp.quat_identity()
+            if ok:
+                path, spin = directed_pose(curves_in, flame, step, dt)
+                end = offsets[flame] + path
+        wp.tile_scatter_masked(ends, slot, end, ok and (posing or not side))
+        wp.tile_scatter_masked(spins, slot, spin, ok and (posing or not side))
 
 
 @functools.cache
@@ -235,11 +256,12 @@ def _flame_parts(n_points: int) -> tuple:
 
 @functools.cache
 def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, int], ...], turns: int = 1,
-                      direction: int = 0) -> wp.Kernel:
+                      direction: int = 0, side: bool = False) -> wp.Kernel:
     """The tiled step kernel for a ``width`` x ``height`` grid whose springs join each point to the point
     ``offsets`` away (:func:`~silkflame_warp.core.topology.spring_offsets`), a block stepping ``turns``
-    flames in turn; compiled once per grid, ``turns`` and ``direction`` (0 plain; 1 directed: with moving
-    bases and curves; 2 directed with air drag): with moving bases, curves and
+    flames in turn; compiled once per grid, ``turns``, ``direction`` (0 plain; 1 directed: with moving
+    bases and curves; 2 directed with air drag) and ``side`` (the directed plan's schedule,
+    :func:`plan_directed`): with moving bases, curves and
     drag (:mod:`.direct`; ``base_out`` holds each base's world translation, read at the start and
     written at the end), each step reading the flame's parameters at its middle and its base's pose at
     its end from a table in shared memory that the lanes fill, a step each, for the block's next
@@ -326,7 +348,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
         n_turns = wp.min(turns, n_flames - first_flame)  # known at run time only, so the loop is never unrolled
         if wp.static(direction > 0 and turns > 1):  # every step of the call, planned once, out of the loops
             plan_directed(table, ends, spins, 0, n_steps, n_turns, first_flame, start, dt, flames_in, curves_in,
-                          offsets, lane, lanes, planned)
+                          offsets, lane, lanes, planned, wp.static(side))
         for turn in range(n_turns):
             flame = first_flame + turn
             origin = wp.int64(flame) * wp.int64(n_points)  # its first point in x_points_out and v_points_out
@@ -352,7 +374,7 @@ def step_flames_tiled(width: int, height: int, offsets: tuple[tuple[int, int, in
                     if wp.static(turns == 1):  # one flame a block plans here; flames in turn did before the loops
                         if k % planned == 0:
                             plan_directed(table, ends, spins, k, n_steps, n_turns, first_flame, start, dt, flames_in,
-                                          curves_in, offsets, lane, lanes, planned)
+                                          curves_in, offsets, lane, lanes, planned, wp.static(side))
                     props, gain, windy, decay, drift = unpack_inputs(wp.tile_extract(table, k % planned))
                     spin = wp.tile_extract(spins, k % planned)
                     end = wp.tile_extract(ends, k % planned)
@@ -505,8 +527,10 @@ class TiledStepper(RecordedStepper):
         self.turns = turns or default_turns(model.n_flames, self.block_dim, model.device)
 
         def record(turns: int):
+            side = control.direction > 0 and self.block_dim >= 2 * directed_table_steps(turns)
             return wp.launch_tiled(
-                step_flames_tiled(*model.topology.grid, turns, control.direction), dim=[-(-model.n_flames // turns)],
+                step_flames_tiled(*model.topology.grid, turns, control.direction, side),
+                dim=[-(-model.n_flames // turns)],
                 inputs=[0, model.point_free, model.rest_points, model.offsets_device, wp.float64(dt), control.flames,
                         control.curves, state.clock],
                 outputs=[state.x, state.v, state.x.flatten(), state.v.flatten(), state.first_nonfinite, state.failed,
