@@ -5,7 +5,6 @@ import pytest
 import warp as wp
 
 from silkflame_warp import Cloth, FlameParams, NumpySimulator, ParamError, Scene, Simulator, Topology
-from silkflame_warp.core import memory
 from silkflame_warp.core.stability import max_stable_dt
 from silkflame_warp.kernels import launch_eval_spring_forces
 from silkflame_warp.sim.simulator import VARIANTS
@@ -282,20 +281,64 @@ def test_world_positions_are_local_plus_offset_rounded_once(device, variant):
     np.testing.assert_array_equal(sim.positions(local=True), local)  # the read-back buffer is not shared out
 
 
-def test_a_large_read_back_is_staged_in_slices_alike(monkeypatch):
-    """On CUDA a read-back larger than DIRECT_READ_BYTES goes through a device buffer a slice at a time
-    (here three flames a slice, the last one short): the same numbers as the direct write."""
+def test_a_read_back_larger_than_the_lending_bound_is_copied_alike(monkeypatch):
+    """On CUDA a read-back of more than LEND_BYTES lends no buffer: every read is a copy of the one pinned buffer
+    the device writes, the same numbers as a lent read, and a kept frame stays as it was read."""
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
+    from silkflame_warp.sim import readback
+
     offsets = np.array([[float(i) * 1e4, -3.25 * i, 0.5] for i in range(8)])
-    direct, staged = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))
-    for sim in (direct, staged):
-        sim.step(37)
-    expected = direct.positions()  # 8 flames of 100 points: written straight into host memory
-    assert direct._readers["world"][2] is None
-    monkeypatch.setattr(memory, "DIRECT_READ_BYTES", 0)
-    monkeypatch.setattr(memory, "STAGING_BYTES", 3 * staged.model.n_points * 12)
-    np.testing.assert_array_equal(staged.positions(), expected)
-    assert len(staged._readers["world"][2]) == 3
-    local = staged.positions(local=True)
-    np.testing.assert_array_equal(expected, (local.astype(np.float64) + offsets[:, None, :]).astype(np.float32))
+    lent, copied = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))
+    expected = []
+    for _ in range(2):
+        lent.step(37)
+        expected.append(lent.positions().copy())
+    monkeypatch.setattr(readback, "LEND_BYTES", lent.positions().nbytes - 1)
+    kept = []
+    for frame in expected:
+        copied.step(37)
+        kept.append(copied.positions())
+        np.testing.assert_array_equal(kept[-1], frame)
+        assert kept[-1].flags.owndata  # a copy
+    np.testing.assert_array_equal(kept[0], expected[0])
+    np.testing.assert_array_equal(expected[1], (copied.positions(local=True).astype(np.float64)
+                                                + offsets[:, None, :]).astype(np.float32))
+
+
+def test_a_small_read_back_lends_its_buffers_and_never_writes_one_an_array_holds():
+    """On CUDA ``positions()`` returns the pinned memory the device wrote, not a copy; that memory is written
+    again only once no array (nor any view or buffer of one) holds it, and with every lent buffer held a
+    read is copied: each frame a caller keeps stays as it was read."""
+    if not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    from silkflame_warp.sim.readback import LENT_BUFFERS
+
+    offsets = np.array([[0.0, 0.0, 0.0], [12345.678, -3.25, 0.5]])
+    sim, twin = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))
+    kept, as_read = [], []
+    for _ in range(LENT_BUFFERS + 3):
+        sim.step(3)
+        twin.step(3)
+        kept.append(sim.positions())
+        as_read.append(twin.positions().copy())
+        np.testing.assert_array_equal(kept[-1], as_read[-1])
+    for a, b in zip(kept, as_read):
+        np.testing.assert_array_equal(a, b)  # none written since
+    starts = [a.__array_interface__["data"][0] for a in kept]
+    assert len(set(starts)) == len(kept)
+    lent = starts[:LENT_BUFFERS]
+    view = kept[0][1]  # the first buffer stays held through a view of it
+    memory_of_second = memoryview(kept[1])  # and the second through a buffer of its array
+    kept.clear()
+    seen = set()
+    for _ in range(4):
+        sim.step(1)
+        twin.step(1)
+        x = sim.positions()
+        np.testing.assert_array_equal(x, twin.positions())
+        seen.add(x.__array_interface__["data"][0])
+        del x  # free again before the next read
+    assert seen == {lent[2]}  # the one lent buffer no array holds, read into each time without a copy
+    np.testing.assert_array_equal(view, as_read[0][1])
+    np.testing.assert_array_equal(np.asarray(memory_of_second), as_read[1])

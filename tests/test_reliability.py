@@ -595,19 +595,17 @@ def test_a_scene_too_large_for_memory_is_refused_before_allocating(monkeypatch):
     Simulator(scene, device="cpu").step(1)
 
 
-def test_the_device_memory_check_counts_the_read_back_staging_buffer(monkeypatch):
-    """On CUDA a large read of world positions goes through a device buffer (memory.STAGING_BYTES):
-    a scene that leaves too little free for it is refused, one whose read is direct is not."""
+def test_the_device_memory_check_refuses_one_byte_short(monkeypatch):
+    """On CUDA the device needs the simulator's arrays only (a read-back is written straight into host memory):
+    exactly enough free is taken, one byte less refused."""
     import types
 
     import silkflame_warp.core.memory as memory
 
     gpu = types.SimpleNamespace(is_cuda=True, alias="cuda:0")
-    for flames, staged in ((400, False), (10**5, True)):  # 0.5 MB of positions read directly; 120 MB staged
+    for flames in (400, 10**5):
         on_device, _ = memory.simulator_bytes(flames, 100, forces=False, heat=False)
-        staging = min(flames * 100 * 12, memory.STAGING_BYTES) if staged else 0
-        assert (flames * 100 * 12 > memory.DIRECT_READ_BYTES) == staged
-        free = {"device": on_device + staging}
+        free = {"device": on_device}
         monkeypatch.setattr(memory, "available_bytes", lambda device=None: free["device"] if device else 10**12)
         memory.check_memory(flames, 100, gpu, forces=False, heat=False)  # exactly enough
         free["device"] -= 1

@@ -12,8 +12,7 @@ import warp as wp
 
 from .params import ParamError
 
-__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes",
-           "staging_bytes"]
+__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes"]
 
 DEVICE_BYTES_PER_POINT = 24
 """State per point on the device: position and velocity (2 x 12 bytes); a variant that uses a force
@@ -27,13 +26,6 @@ DEVICE_BYTES_PER_FLAME = 128
 the offset (vec3d) and the first non-finite step (int64), rounded up."""
 HOST_BYTES_PER_POINT = 36
 """Host memory per point for reading frames back: float32 positions and their float64 world sum."""
-DIRECT_READ_BYTES = 512 * 1024
-"""On CUDA, the largest read-back whose kernel writes straight into host memory; a larger one is
-written on the device in slices of :data:`STAGING_BYTES` and each slice copied by the copy engine,
-which moves large reads faster than a kernel's stores across the host link, while the direct write
-wins for small ones (where the two cross: bench/NOTES.md, "Large read-backs")."""
-STAGING_BYTES = 64 * 1024 * 1024
-"""The device buffer a large read-back is written through, slice by slice."""
 
 
 def available_bytes(device=None) -> int | None:
@@ -81,12 +73,6 @@ def simulator_bytes(n_flames: int, n_points: int, forces: bool = True, heat: boo
     return points * per_point + n_flames * DEVICE_BYTES_PER_FLAME, points * HOST_BYTES_PER_POINT
 
 
-def staging_bytes(read_bytes: int) -> int:
-    """Device bytes a CUDA read-back of ``read_bytes`` is written through: none up to
-    :data:`DIRECT_READ_BYTES` (written straight into host memory), else up to :data:`STAGING_BYTES`."""
-    return 0 if read_bytes <= DIRECT_READ_BYTES else min(read_bytes, STAGING_BYTES)
-
-
 def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat: bool = True) -> None:
     """Refuse, before allocating, a simulator the device (and the host, to read frames back) cannot hold.
 
@@ -98,8 +84,7 @@ def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat
     on_device, on_host = simulator_bytes(n_flames, n_points, forces, heat)
     what = f"simulating {n_flames:,} flames of {n_points:,} points"
     if device.is_cuda:
-        staging = staging_bytes(n_flames * n_points * 12)  # the world positions' read-back
-        _refuse_if_short(on_device + staging, available_bytes(device), what, f"{device.alias} device")
+        _refuse_if_short(on_device, available_bytes(device), what, f"{device.alias} device")
         check_host_memory(on_host, what)
     else:
         check_host_memory(on_device + on_host, what)

@@ -1,16 +1,25 @@
-"""Host copies of device arrays: on CUDA each read-back is one replay of a graph into pinned memory."""
+"""Host copies of device arrays: on CUDA each read-back is one replay of a graph into pinned memory, which a
+read lends out while it can."""
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
-from typing import NamedTuple
 
 import numpy as np
 import warp as wp
 
-from ..core.memory import host_visible, staging_bytes
+from ..core.memory import host_visible
 
-__all__ = ["ReadBack", "host_copy"]
+__all__ = ["LEND_BYTES", "LENT_BUFFERS", "ReadBack", "host_copy"]
+
+LENT_BUFFERS = 3
+"""Pinned buffers a read-back lends out in turn, at most: the array :meth:`ReadBack.read` returns is the memory
+the device wrote, not a copy of it, and that memory is written again only once no array holds it (a loop that
+keeps the last frame or two reads without a copy). With every one of them held, a read copies."""
+LEND_BYTES = 256 * 1024 * 1024
+"""Pinned memory a read-back's lent buffers take at most, together: a read larger than a third of it lends
+fewer, one larger than all of it none (it is copied every time)."""
 
 
 def host_copy(array: wp.array) -> np.ndarray:
@@ -19,50 +28,60 @@ def host_copy(array: wp.array) -> np.ndarray:
     return host.copy() if array.device.is_cpu else host
 
 
-class ReadBack(NamedTuple):
-    """One read-back on CUDA, captured once and replayed at every read: a copy of a device array, or
-    what a fill function's kernels write, into pinned host memory kept for it.
+class _Lease:
+    """The owner of a lent buffer's arrays: every array :meth:`ReadBack.read` lends holds it (NumPy's base), and
+    every view or buffer of one holds that array, so that its reference count says whether the buffer is free."""
 
-    Attributes:
-        graph: The captured graph.
-        host: The NumPy view of the pinned host memory the graph writes.
-        staging: The device buffer a large read is written through a slice of rows at a time, or
-            None (:func:`~silkflame_warp.core.memory.staging_bytes`).
+    __slots__ = ("__array_interface__",)
+
+    def __init__(self, view: np.ndarray) -> None:
+        self.__array_interface__ = view.__array_interface__
+
+
+class ReadBack:
+    """One read-back on CUDA, captured once for each pinned host buffer it writes and replayed at every read: a
+    copy of a device array, or what a fill function's kernels write straight into the pinned memory
+    (:func:`~silkflame_warp.core.memory.host_visible`: no copy).
+
+    Args:
+        array: The CUDA array read back.
+        fill: ``fill(out)`` writes into ``out``, an array of ``array``'s shape and type, what is read; None:
+            ``array`` itself is read.
     """
 
-    graph: wp.Graph
-    host: np.ndarray
-    staging: wp.array | None
+    def __init__(self, array: wp.array, fill: Callable[[wp.array], None] | None = None) -> None:
+        self._array, self._fill = array, fill
+        self._own = self._capture()  # (graph, host view): read into, then copied, when none can be lent
+        self._lent: list[tuple[wp.Graph, np.ndarray, _Lease]] = []
+        self._lendable = min(LENT_BUFFERS, LEND_BYTES // max(1, array.capacity))
+        self._unheld = 0  # a lease's reference count while no array holds it (:meth:`_holders`)
 
-    @classmethod
-    def capture(cls, array: wp.array, fill: Callable[[wp.array, int, int], None] | None = None) -> ReadBack:
-        """Capture the read-back of ``array``, a CUDA array, or of what ``fill(out, lo, hi)`` writes into
-        ``out``: rows ``lo`` to ``hi`` of an array of ``array``'s shape and type.
+    def _holders(self, i: int) -> int:
+        """The reference count of lent buffer ``i``'s lease, counted the same way every time."""
+        return sys.getrefcount(self._lent[i][2])
 
-        Without ``fill`` the graph copies ``array``. With it, ``fill``'s kernels write straight into the
-        pinned memory (:func:`~silkflame_warp.core.memory.host_visible`: no copy) or, for a large read,
-        into a device buffer a slice of rows at a time, each slice then copied.
-        """
-        device = array.device
-        out, host = host_visible(array.shape, array.dtype, device)
-        rows, row_bytes = array.shape[0], array.capacity // array.shape[0]
-        staged = staging_bytes(array.capacity) if fill is not None else 0
-        staging = wp.empty((max(1, staged // row_bytes), *array.shape[1:]), dtype=array.dtype,
-                           device=device) if staged else None
-        with wp.ScopedCapture(device=device) as capture:
-            if fill is None:
-                wp.copy(host, array)
-            elif staging is None:
-                fill(out, 0, rows)
+    def _capture(self) -> tuple[wp.Graph, np.ndarray]:
+        """A pinned buffer of the read's shape, and the graph that writes the read into it."""
+        out, host = host_visible(self._array.shape, self._array.dtype, self._array.device)
+        with wp.ScopedCapture(device=self._array.device) as capture:
+            if self._fill is None:
+                wp.copy(host, self._array)
             else:
-                for lo in range(0, rows, len(staging)):
-                    hi = min(rows, lo + len(staging))
-                    fill(staging[: hi - lo], lo, hi)
-                    wp.copy(host[lo:hi], staging[: hi - lo])
-        return cls(capture.graph, host.numpy(), staging)  # the view and buffer the graph uses
+                self._fill(out)
+        return capture.graph, host.numpy()  # the view keeps the pinned memory the graph writes
 
     def read(self) -> np.ndarray:
-        """Replay the graph, wait for the device, and return a copy of what it wrote."""
-        wp.capture_launch(self.graph)
-        wp.synchronize_device(self.graph.device)
-        return self.host.copy()
+        """Replay a graph, wait for the device, and return what it wrote: a lent buffer where one is free (no
+        array of an earlier read holds it) or can be made, else a copy."""
+        free = [i for i in range(len(self._lent)) if self._holders(i) == self._unheld]
+        lent = self._lent[free[0]] if free else None
+        if lent is None and self._lendable:
+            self._lendable -= 1
+            graph, view = self._capture()
+            self._lent.append((graph, view, _Lease(view)))
+            self._unheld = self._holders(-1)  # before any array holds it
+            lent = self._lent[-1]
+        graph, view = lent[:2] if lent is not None else self._own
+        wp.capture_launch(graph)
+        wp.synchronize_device(graph.device)
+        return view.copy() if lent is None else np.asarray(lent[2])

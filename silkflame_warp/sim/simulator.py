@@ -388,21 +388,21 @@ class Simulator:
             return (self.state.x.numpy() + self.control.base.numpy()[:, None, :]).astype(np.float32)
         return self._read("world", self.state.x, fill=self._add_bases)  # on CUDA, added on the device
 
-    def _add_bases(self, world: wp.array, lo: int, hi: int) -> None:
-        """``world = x + base`` for flames ``lo`` to ``hi``, on the device, a number a lane."""
+    def _add_bases(self, world: wp.array) -> None:
+        """``world = x + base``, on the device, a number a lane."""
         flat = world.view(wp.float32).flatten()
-        wp.launch(world_positions, dim=flat.shape, inputs=[self.control.base[lo:hi], 3 * self.model.n_points,
-                  self.state.x[lo:hi].view(wp.float32).flatten()], outputs=[flat], device=self.device)
+        wp.launch(world_positions, dim=flat.shape, inputs=[self.control.base, 3 * self.model.n_points,
+                  self.state.x.view(wp.float32).flatten()], outputs=[flat], device=self.device)
 
     def velocities(self) -> np.ndarray:
         """Point velocities, ``(n_flames, n_points, 3)`` float32, m/s."""
         return self._read("v", self.state.v)
 
     def _read(self, name: str, array: wp.array, fill=None) -> np.ndarray:
-        """A host copy of ``array``, or of what ``fill(out, lo, hi)`` writes into ``out`` (rows ``lo`` to
-        ``hi`` of an array of its shape): on CUDA one replay of the :class:`~.readback.ReadBack`
-        captured at the first read of ``name``. The device having caught up, every earlier non-finite
-        failure is raised here (:class:`SimulationError`).
+        """A host array of ``array``, or of what ``fill(out)`` writes into ``out`` (an array of its shape), that
+        only the caller holds: on CUDA a read of the :class:`~.readback.ReadBack` made at the first read of
+        ``name`` (the pinned memory the device wrote, lent, or a copy of it). The device having caught up,
+        every earlier non-finite failure is raised here (:class:`SimulationError`).
         """
         if self.device.is_cpu:
             return host_copy(array)
