@@ -372,7 +372,9 @@ class Simulator:
         return self._read("temperature", self.state.temperature)
 
     def positions(self, local: bool = False) -> np.ndarray:
-        """Point positions as a NumPy array of shape ``(n_flames, n_points, 3)``, float32, metres.
+        """Point positions as a NumPy array of shape ``(n_flames, n_points, 3)``, float32, metres: the caller's
+        own, which no later call changes (on CUDA, usually the pinned host memory the device wrote, lent
+        until no array holds it, rather than a copy: :mod:`~silkflame_warp.sim.readback`).
 
         Args:
             local: Return positions in each flame's own frame (its base at the origin, turned with it: for a
