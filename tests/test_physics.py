@@ -286,7 +286,7 @@ def test_a_read_back_larger_than_the_lending_bound_is_copied_alike(monkeypatch):
     the device writes, the same numbers as a lent read, and a kept frame stays as it was read."""
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
-    from silkflame_warp.sim import readback
+    from silkflame_warp.core import memory
 
     offsets = np.array([[float(i) * 1e4, -3.25 * i, 0.5] for i in range(8)])
     lent, copied = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))
@@ -294,7 +294,7 @@ def test_a_read_back_larger_than_the_lending_bound_is_copied_alike(monkeypatch):
     for _ in range(2):
         lent.step(37)
         expected.append(lent.positions().copy())
-    monkeypatch.setattr(readback, "LEND_BYTES", lent.positions().nbytes - 1)
+    monkeypatch.setattr(memory, "LEND_BYTES", lent.positions().nbytes - 1)
     kept = []
     for frame in expected:
         copied.step(37)
@@ -312,7 +312,7 @@ def test_a_small_read_back_lends_its_buffers_and_never_writes_one_an_array_holds
     read is copied: each frame a caller keeps stays as it was read."""
     if not wp.is_cuda_available():
         pytest.skip("needs a CUDA device")
-    from silkflame_warp.sim.readback import LENT_BUFFERS
+    from silkflame_warp.core.memory import LENT_BUFFERS
 
     offsets = np.array([[0.0, 0.0, 0.0], [12345.678, -3.25, 0.5]])
     sim, twin = (Simulator(Scene(offsets=offsets), device="cuda:0") for _ in range(2))

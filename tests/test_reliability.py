@@ -595,22 +595,27 @@ def test_a_scene_too_large_for_memory_is_refused_before_allocating(monkeypatch):
     Simulator(scene, device="cpu").step(1)
 
 
-def test_the_device_memory_check_refuses_one_byte_short(monkeypatch):
-    """On CUDA the device needs the simulator's arrays only (a read-back is written straight into host memory):
-    exactly enough free is taken, one byte less refused."""
+def test_the_cuda_memory_checks_refuse_one_byte_short(monkeypatch):
+    """On CUDA the device needs the simulator's arrays only (a read-back is written straight into host memory),
+    the host its read-back buffers too, the positions' lent ones included (three of 0.5 MB, two of 120 MB, none
+    of 1.2 GB: memory.LEND_BYTES together): exactly enough free is taken, one byte less refused."""
     import types
 
     import silkflame_warp.core.memory as memory
 
     gpu = types.SimpleNamespace(is_cuda=True, alias="cuda:0")
-    for flames in (400, 10**5):
-        on_device, _ = memory.simulator_bytes(flames, 100, forces=False, heat=False)
-        free = {"device": on_device}
-        monkeypatch.setattr(memory, "available_bytes", lambda device=None: free["device"] if device else 10**12)
+    for flames, lent in ((400, 3), (10**5, 2), (10**6, 0)):
+        read = flames * 100 * 12
+        assert memory.lendable(read) == lent
+        on_device, on_host = memory.simulator_bytes(flames, 100, forces=False, heat=False)
+        free = {"device": on_device, "host": on_host + lent * read}
+        monkeypatch.setattr(memory, "available_bytes", lambda device=None: free["device" if device else "host"])
         memory.check_memory(flames, 100, gpu, forces=False, heat=False)  # exactly enough
-        free["device"] -= 1
-        with pytest.raises(ParamError, match="of cuda:0 device memory"):
-            memory.check_memory(flames, 100, gpu, forces=False, heat=False)
+        for where, message in (("device", "of cuda:0 device memory"), ("host", "of host memory")):
+            free[where] -= 1
+            with pytest.raises(ParamError, match=message):
+                memory.check_memory(flames, 100, gpu, forces=False, heat=False)
+            free[where] += 1
 
 
 # ------------------------------------------------------------------------ long runs stop when asked

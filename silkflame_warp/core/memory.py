@@ -12,7 +12,8 @@ import warp as wp
 
 from .params import ParamError
 
-__all__ = ["available_bytes", "check_host_memory", "check_memory", "host_visible", "simulator_bytes"]
+__all__ = ["LEND_BYTES", "LENT_BUFFERS", "available_bytes", "check_host_memory", "check_memory", "host_visible",
+           "lendable", "simulator_bytes"]
 
 DEVICE_BYTES_PER_POINT = 24
 """State per point on the device: position and velocity (2 x 12 bytes); a variant that uses a force
@@ -26,6 +27,14 @@ DEVICE_BYTES_PER_FLAME = 128
 the offset (vec3d) and the first non-finite step (int64), rounded up."""
 HOST_BYTES_PER_POINT = 36
 """Host memory per point for reading frames back: float32 positions and their float64 world sum."""
+LENT_BUFFERS = 3
+"""Pinned buffers a CUDA read-back lends out in turn, at most (:class:`~silkflame_warp.sim.readback.ReadBack`):
+the array a read returns is the memory the device wrote, not a copy of it, and that memory is written again only
+once no array holds it (a loop that keeps the last frame or two reads without a copy). With every one of them
+held, a read copies."""
+LEND_BYTES = 256 * 1024 * 1024
+"""Pinned memory a CUDA read-back's lent buffers take at most, together: a read larger than a third of it lends
+fewer, one larger than all of it none (it is copied every time)."""
 
 
 def available_bytes(device=None) -> int | None:
@@ -73,10 +82,16 @@ def simulator_bytes(n_flames: int, n_points: int, forces: bool = True, heat: boo
     return points * per_point + n_flames * DEVICE_BYTES_PER_FLAME, points * HOST_BYTES_PER_POINT
 
 
+def lendable(read_bytes: int) -> int:
+    """Buffers a CUDA read-back of ``read_bytes`` lends out at most (:data:`LENT_BUFFERS`, :data:`LEND_BYTES`)."""
+    return min(LENT_BUFFERS, LEND_BYTES // max(1, read_bytes))
+
+
 def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat: bool = True) -> None:
     """Refuse, before allocating, a simulator the device (and the host, to read frames back) cannot hold.
 
-    On the CPU device both needs come out of host memory.
+    On the CPU device both needs come out of host memory. On CUDA the host's includes the buffers that the
+    positions' read-back lends (:func:`lendable`).
 
     Raises:
         ParamError: Not enough free memory; says how much is needed and how much is free.
@@ -85,7 +100,8 @@ def check_memory(n_flames: int, n_points: int, device, forces: bool = True, heat
     what = f"simulating {n_flames:,} flames of {n_points:,} points"
     if device.is_cuda:
         _refuse_if_short(on_device, available_bytes(device), what, f"{device.alias} device")
-        check_host_memory(on_host, what)
+        read = n_flames * n_points * 12  # the world positions, float32
+        check_host_memory(on_host + lendable(read) * read, what)
     else:
         check_host_memory(on_device + on_host, what)
 

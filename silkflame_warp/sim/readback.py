@@ -1,5 +1,6 @@
 """Host copies of device arrays: on CUDA each read-back is one replay of a graph into pinned memory, which a
-read lends out while it can."""
+read lends out while it can (:data:`~silkflame_warp.core.memory.LENT_BUFFERS`,
+:data:`~silkflame_warp.core.memory.LEND_BYTES`)."""
 
 from __future__ import annotations
 
@@ -9,17 +10,9 @@ from collections.abc import Callable
 import numpy as np
 import warp as wp
 
-from ..core.memory import host_visible
+from ..core import memory
 
-__all__ = ["LEND_BYTES", "LENT_BUFFERS", "ReadBack", "host_copy"]
-
-LENT_BUFFERS = 3
-"""Pinned buffers a read-back lends out in turn, at most: the array :meth:`ReadBack.read` returns is the memory
-the device wrote, not a copy of it, and that memory is written again only once no array holds it (a loop that
-keeps the last frame or two reads without a copy). With every one of them held, a read copies."""
-LEND_BYTES = 256 * 1024 * 1024
-"""Pinned memory a read-back's lent buffers take at most, together: a read larger than a third of it lends
-fewer, one larger than all of it none (it is copied every time)."""
+__all__ = ["ReadBack", "host_copy"]
 
 
 def host_copy(array: wp.array) -> np.ndarray:
@@ -53,7 +46,7 @@ class ReadBack:
         self._array, self._fill = array, fill
         self._own = self._capture()  # (graph, host view): read into, then copied, when none can be lent
         self._lent: list[tuple[wp.Graph, np.ndarray, _Lease]] = []
-        self._lendable = min(LENT_BUFFERS, LEND_BYTES // max(1, array.capacity))
+        self._lendable = memory.lendable(array.capacity)  # buffers it may still lend
         self._unheld = 0  # a lease's reference count while no array holds it (:meth:`_holders`)
 
     def _holders(self, i: int) -> int:
@@ -62,7 +55,7 @@ class ReadBack:
 
     def _capture(self) -> tuple[wp.Graph, np.ndarray]:
         """A pinned buffer of the read's shape, and the graph that writes the read into it."""
-        out, host = host_visible(self._array.shape, self._array.dtype, self._array.device)
+        out, host = memory.host_visible(self._array.shape, self._array.dtype, self._array.device)
         with wp.ScopedCapture(device=self._array.device) as capture:
             if self._fill is None:
                 wp.copy(host, self._array)
