@@ -1,5 +1,7 @@
 """The model's physics, on every device: springs, external forces, integration, batching."""
 
+import gc
+
 import numpy as np
 import pytest
 import warp as wp
@@ -340,5 +342,7 @@ def test_a_small_read_back_lends_its_buffers_and_never_writes_one_an_array_holds
         seen.add(x.__array_interface__["data"][0])
         del x  # free again before the next read
     assert seen == {lent[2]}  # the one lent buffer no array holds, read into each time without a copy
+    del sim
+    gc.collect()  # the simulator and its read-backs gone, what the caller holds of them stays
     np.testing.assert_array_equal(view, as_read[0][1])
     np.testing.assert_array_equal(np.asarray(memory_of_second), as_read[1])

@@ -23,12 +23,13 @@ def host_copy(array: wp.array) -> np.ndarray:
 
 class _Lease:
     """The owner of a lent buffer's arrays: every array :meth:`ReadBack.read` lends holds it (NumPy's base), and
-    every view or buffer of one holds that array, so that its reference count says whether the buffer is free."""
+    every view or buffer of one holds that array, so that its reference count says whether the buffer is free. It
+    holds the buffer's memory, which outlives the read-back while an array of it lives."""
 
-    __slots__ = ("__array_interface__",)
+    __slots__ = ("__array_interface__", "_view")
 
     def __init__(self, view: np.ndarray) -> None:
-        self.__array_interface__ = view.__array_interface__
+        self.__array_interface__, self._view = view.__array_interface__, view
 
 
 class ReadBack:
