@@ -161,25 +161,20 @@ def plan_directed(table: Any, ends: Any, spins: Any, k0: int, n_steps: int, n_tu
         flame = first_flame + turn
         step = start + wp.int64(k - turn * n_steps)
         slot = wp.where(ok, j, 0)
+        planning, placing = ok and not posing, ok and (posing or not side)  # its parameters, its pose
         entry = step_inputs()
-        if side:  # a task a lane: the parameters or the pose
-            end, spin = wp.vec3d(0.0), wp.quat_identity()
-            if ok and not posing:
-                entry = directed_entry(flames_in, curves_in, flame, step, dt, h)
-            elif ok:
-                path, spin = directed_pose(curves_in, flame, step, dt)
-                end = offsets[flame] + path
-            wp.tile_scatter_masked(table, slot, entry, ok and not posing)
-        else:  # a step a lane: its parameters, then its pose
-            if ok:
-                entry = directed_entry(flames_in, curves_in, flame, step, dt, h)
-            wp.tile_scatter_masked(table, slot, entry, ok)
-            end, spin = wp.vec3d(0.0), wp.quat_identity()
-            if ok:
-                path, spin = directed_pose(curves_in, flame, step, dt)
-                end = offsets[flame] + path
-        wp.tile_scatter_masked(ends, slot, end, ok and (posing or not side))
-        wp.tile_scatter_masked(spins, slot, spin, ok and (posing or not side))
+        if planning:
+            entry = directed_entry(flames_in, curves_in, flame, step, dt, h)
+        if not side:  # the parameters written before the pose is worked out: a lane holds one or the other
+            wp.tile_scatter_masked(table, slot, entry, planning)
+        end, spin = wp.vec3d(0.0), wp.quat_identity()
+        if placing:
+            path, spin = directed_pose(curves_in, flame, step, dt)
+            end = offsets[flame] + path
+        if side:
+            wp.tile_scatter_masked(table, slot, entry, planning)
+        wp.tile_scatter_masked(ends, slot, end, placing)
+        wp.tile_scatter_masked(spins, slot, spin, placing)
 
 
 @functools.cache
